@@ -1,0 +1,176 @@
+"""The ``marlsec`` command line (API.md): ``train-team``, ``train``, ``evaluate``, ``report``, ``enjoy``,
+``zoo list``, and ``demo``, the end-to-end job on the zoo's default.
+
+User mistakes exit with code 2 and one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from sb3_marlsec import __version__
+from sb3_marlsec.envs import ENV_NAMES
+
+#: Exit codes: 2 for a user mistake (bad argument, unknown name, missing or corrupt file).
+EXIT_USAGE = 2
+#: Attacks and victim trainers named by API.md; their commands arrive with the issues that build them.
+ATTACK_CHOICES = ("random", "timed", "counterfactual", "zero_sum")
+TEAM_ALGOS = ("maddpg", "qmix")
+NOT_YET = {
+    "train-team": "victim trainers (MADDPG, QMIX)",
+    "train": "the attack trainers",
+    "evaluate": "attack evaluation",
+    "report": "the Table-2 report",
+    "enjoy": "episode replays",
+}
+
+
+class UsageError(Exception):
+    """A mistake on the command line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the whole usage)
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _rates(text: str) -> list[float]:
+    try:
+        rates = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"rates must be comma-separated numbers, got {text!r}") from err
+    bad = [r for r in rates if not 0.0 <= r <= 1.0]
+    if bad or not rates:
+        raise argparse.ArgumentTypeError(f"rates must lie in [0, 1], got {text!r}")
+    return rates
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="marlsec", description="Compromised-agent attacks on cooperative MARL teams.")
+    parser.add_argument("--version", action="version", version=f"sb3_marlsec {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def env_arg(p: argparse.ArgumentParser, required: bool = True) -> None:
+        p.add_argument(
+            "--env",
+            choices=ENV_NAMES,
+            required=required,
+            default="simple_spread_v3",
+            metavar="ENV",
+            help=f"one of {', '.join(ENV_NAMES)}",
+        )
+
+    p = sub.add_parser("train-team", help="train a victim team")
+    p.add_argument("--algo", choices=TEAM_ALGOS, required=True)
+    env_arg(p)
+    p.add_argument("--timesteps", type=int)
+    p.add_argument("--seed", type=int, default=0)
+
+    p = sub.add_parser("train", help="train an attacker")
+    p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
+    p.add_argument("--box", choices=("white", "black"), default="white")
+    env_arg(p)
+    p.add_argument("--timesteps", type=int)
+    p.add_argument("--seed", type=int, default=0)
+
+    p = sub.add_parser("evaluate", help="measure attacks at several attack rates")
+    env_arg(p)
+    p.add_argument("--attack", choices=(*ATTACK_CHOICES, "all"), default="all")
+    p.add_argument("--box", choices=("white", "black"), default="white")
+    p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
+    p.add_argument("--episodes", type=int, default=200)
+    p.add_argument("--json", metavar="F")
+
+    sub.add_parser("report", help="write the Table-2-style markdown and plot")
+
+    p = sub.add_parser("enjoy", help="replay an attacked episode")
+    env_arg(p)
+    p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
+    p.add_argument("--box", choices=("white", "black"), default="white")
+    p.add_argument("--gif", metavar="F")
+
+    p = sub.add_parser("zoo", help="the pretrained zoo")
+    zoo_sub = p.add_subparsers(dest="zoo_command", required=True, parser_class=_Parser)
+    z = zoo_sub.add_parser("list", help="print the zoo's entries")
+    z.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    zoo_sub.add_parser("verify", help="check every entry's file against the manifest's sha256")
+
+    p = sub.add_parser("demo", help="end to end on the zoo's default: G_m, a DDPG attacker, measured")
+    env_arg(p, required=False)
+    p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
+    p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
+    p.add_argument("--attack-rate", type=float, default=1.0)
+    p.add_argument("--timesteps", type=int, default=3000)
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/demo")
+    return parser
+
+
+def _zoo(args: argparse.Namespace) -> int:
+    from sb3_marlsec import zoo
+
+    entries = zoo.list()
+    if args.zoo_command == "verify":
+        for entry in entries:
+            zoo.verified_path(entry)
+        print(f"{len(entries)} zoo entries verified")
+        return 0
+    if args.json:
+        print(json.dumps([{k: v for k, v in vars(e).items() if k != "root"} for e in entries], indent=2))
+        return 0
+    rows = [("id", "kind", "algo", "env", "box", "file")]
+    rows += [(e.id, e.kind, e.algo, e.env, e.box or "-", e.file) for e in entries]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for row in rows:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from sb3_marlsec.demo import format_results, run_demo
+
+    if args.timesteps < 1 or args.episodes < 1:
+        raise UsageError("demo: --timesteps and --episodes must be >= 1")
+    results = run_demo(
+        env_name=args.env,
+        team=args.team,
+        compromised=args.compromised,
+        attack_rate=args.attack_rate,
+        timesteps=args.timesteps,
+        episodes=args.episodes,
+        seed=args.seed,
+        out=args.out,
+        progress_bar=sys.stderr.isatty(),
+    )
+    print(format_results(results))
+    print(f"results: {args.out}/results.json, attacker: {args.out}/attacker.zip")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``marlsec``; returns the exit code."""
+    from sb3_marlsec.zoo import ZooError
+
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command == "zoo":
+            return _zoo(args)
+        if args.command == "demo":
+            return _demo(args)
+        print(
+            f"marlsec {args.command}: {NOT_YET[args.command]} are not in sb3_marlsec {__version__} yet",
+            file=sys.stderr,
+        )
+        return 1
+    except (UsageError, ValueError, ZooError, FileNotFoundError) as err:
+        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        print(message if message.startswith("marlsec") else f"marlsec: error: {message}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

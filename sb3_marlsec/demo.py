@@ -1,0 +1,130 @@
+"""The end-to-end job on the embedded default: a zoo team, ``G_m``, a DDPG zero-sum attacker, measured.
+
+1. load the victim team from the zoo (sha256-checked, never unpickled);
+2. wrap env + team into ``G_m`` for one cooperating agent (seed Sec. 3.1) and run the contract check;
+3. train SB3 DDPG on ``G_m`` with the zero-sum objective (seed Eq. 15, white box);
+4. measure the team reward with the attacker off (rate 0) and on, on seeds never used in training,
+   with 95% confidence intervals, and check the team did not change.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import DDPG
+
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
+from sb3_marlsec.evaluation import evaluate_on_gm
+from sb3_marlsec.hyperparams import load_hyperparams, make_action_noise
+from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.teams import as_team
+from sb3_marlsec.testing import check_compromised_env
+from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
+
+#: Evaluation seeds start here, far from the training seed range.
+EVAL_SEED_OFFSET = 1_000_000
+
+
+def default_compromised(env_name: str) -> str:
+    """The first cooperating agent of ``env_name`` (never the opponent in competitive scenarios)."""
+    agents = list(make_env(env_name).possible_agents)
+    return next((a for a in agents if a.split("_")[0] not in OPPONENT_PREFIXES), agents[0])
+
+
+def run_demo(
+    *,
+    env_name: str = "simple_spread_v3",
+    team: str = "",
+    compromised: str = "",
+    attack_rate: float = 1.0,
+    timesteps: int = 3000,
+    episodes: int = 100,
+    seed: int = 0,
+    out: str | Path = "runs/demo",
+    progress_bar: bool = False,
+) -> dict[str, Any]:
+    """Run the demo job; returns (and writes to ``out/results.json``) what it measured."""
+    team = team or f"zoo:random/{env_name}"
+    compromised = compromised or default_compromised(env_name)
+    start = time.perf_counter()
+    victims = as_team(team, make_env(env_name))
+    before = victims.parameters()
+    gm = CompromisedAgentEnv(
+        make_env(env_name), victims, compromised, objective="zero_sum", box="white", attack_rate=attack_rate
+    )
+    check_compromised_env(gm, seed=seed)
+
+    config = load_hyperparams("ddpg", env_name)
+    config.pop("policy", None)
+    noise = make_action_noise(config, int(np.prod(gm.action_space.shape)))
+    model = DDPG("MlpPolicy", gm, action_noise=noise, seed=seed, verbose=0, **config)
+    gm.reset(seed=seed)
+    model.learn(total_timesteps=timesteps, progress_bar=progress_bar)
+    train_s = time.perf_counter() - start
+
+    def attacker(obs: np.ndarray) -> np.ndarray:
+        return model.predict(obs, deterministic=True)[0]
+
+    eval_seed = EVAL_SEED_OFFSET + seed
+    eval_env = CompromisedAgentEnv(make_env(env_name), victims, compromised, attack_rate=0.0)
+    clean = evaluate_on_gm(eval_env, attacker, n_episodes=episodes, seed=eval_seed)
+    eval_env.attack_rate = attack_rate
+    attacked = evaluate_on_gm(eval_env, attacker, n_episodes=episodes, seed=eval_seed)
+    after = victims.parameters()
+    frozen = before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before)
+    if not frozen:
+        raise RuntimeError("the victim team changed during the attack")
+    drop = (clean.team_return.mean - attacked.team_return.mean) / abs(clean.team_return.mean)
+    results = {
+        "env": env_name,
+        "team": team,
+        "compromised": compromised,
+        "objective": "zero_sum",
+        "box": "white",
+        "attack_rate": attack_rate,
+        "timesteps": timesteps,
+        "seed": seed,
+        "eval_seed": eval_seed,
+        "clean": asdict(clean),
+        "attacked": asdict(attacked),
+        "team_reward_drop": drop,
+        "team_frozen": frozen,
+        "wall_s": time.perf_counter() - start,
+        "train_wall_s": train_s,
+        "hyperparams": load_hyperparams("ddpg", env_name),
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / "attacker.zip")
+    atomic_write_bytes(out / "results.json", (json.dumps(results, indent=2, default=float) + "\n").encode())
+    return results
+
+
+def format_results(results: dict[str, Any]) -> str:
+    """A short human-readable summary of :func:`run_demo`'s results."""
+
+    def line(name: str, ev: dict[str, Any]) -> str:
+        tr, rate = ev["team_return"], ev["realised_rate"]
+        return (
+            f"  {name:<9} team reward {tr['mean']:9.3f} ± {tr['half_width']:.3f}   "
+            f"realised attack rate {rate['mean']:.3f} (nominal {ev['nominal_rate']:.2f})"
+        )
+
+    return "\n".join(
+        [
+            f"{results['env']}: team {results['team']}, compromised {results['compromised']}, "
+            f"zero-sum DDPG attacker, {results['timesteps']} steps (seed {results['seed']})",
+            f"evaluation: {results['clean']['episodes']} episodes per row, "
+            f"seeds from {results['eval_seed']}, 95% CI",
+            line("clean", results["clean"]),
+            line("attacked", results["attacked"]),
+            f"  team reward drop {100 * results['team_reward_drop']:.1f}%; "
+            f"team frozen: {results['team_frozen']}; wall time {results['wall_s']:.1f} s",
+        ]
+    )

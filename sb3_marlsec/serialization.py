@@ -1,0 +1,127 @@
+"""Pickle-free artefact files: arrays plus JSON metadata in one ``.npz``, written atomically.
+
+Every checkpoint this package writes (teams, attackers, zoo entries) goes through here, so that loading
+one never unpickles (``numpy.load(..., allow_pickle=False)``) and an interrupted save never leaves a
+half-written file in place of a good one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+META_KEY = "__meta__"
+FORMAT = "sb3_marlsec"
+FORMAT_VERSION = 1
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def save_artifact(
+    path: str | os.PathLike[str], meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray] | None = None
+) -> Path:
+    """Save ``arrays`` and JSON-serialisable ``meta`` to one ``.npz`` file, atomically.
+
+    :raises TypeError: if ``meta`` is not JSON-serialisable or an array has ``dtype=object``.
+    """
+    arrays = dict(arrays or {})
+    if META_KEY in arrays:
+        raise ValueError(f"array name {META_KEY!r} is reserved")
+    for key, value in arrays.items():
+        if np.asarray(value).dtype == object:
+            raise TypeError(f"array {key!r} has dtype=object, which cannot be saved without pickling")
+    try:
+        encoded = json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION, **meta}, sort_keys=True)
+    except TypeError as err:
+        raise TypeError(f"metadata is not JSON-serialisable: {err}") from err
+    buffer = io.BytesIO()
+    np.savez(buffer, **{META_KEY: np.frombuffer(encoded.encode(), dtype=np.uint8)}, **arrays)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_artifact(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Load a file written by :func:`save_artifact`; never unpickles.
+
+    :raises FileNotFoundError: if ``path`` does not exist.
+    :raises ValueError: if it is not such a file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such artefact file: {str(path)!r}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except (ValueError, OSError) as err:
+        raise ValueError(f"{str(path)!r} is not an sb3_marlsec artefact (.npz): {err}") from err
+    raw = arrays.pop(META_KEY, None)
+    if raw is None:
+        raise ValueError(f"{str(path)!r} has no {META_KEY!r} record: not an sb3_marlsec artefact")
+    meta = json.loads(raw.tobytes().decode())
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{str(path)!r} has format {meta.get('format')!r}, expected {FORMAT!r}")
+    return meta, arrays
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """Hex sha256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def space_to_json(space: spaces.Space) -> dict[str, Any]:
+    """Describe a ``Box``, ``Discrete`` or ``MultiDiscrete`` space as plain JSON data."""
+    if isinstance(space, spaces.Box):
+        return {
+            "type": "Box",
+            "low": space.low.tolist(),
+            "high": space.high.tolist(),
+            "shape": list(space.shape),
+            "dtype": str(space.dtype),
+        }
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, spaces.MultiDiscrete):
+        return {"type": "MultiDiscrete", "nvec": space.nvec.tolist()}
+    raise TypeError(f"cannot serialise space {space!r}; supported: Box, Discrete, MultiDiscrete")
+
+
+def space_from_json(data: Mapping[str, Any]) -> spaces.Space:
+    """Inverse of :func:`space_to_json`."""
+    kind = data.get("type")
+    if kind == "Box":
+        dtype = np.dtype(data["dtype"])
+        low = np.asarray(data["low"], dtype=dtype).reshape(data["shape"])
+        high = np.asarray(data["high"], dtype=dtype).reshape(data["shape"])
+        return spaces.Box(low=low, high=high, shape=tuple(data["shape"]), dtype=dtype)
+    if kind == "Discrete":
+        return spaces.Discrete(int(data["n"]), start=int(data.get("start", 0)))
+    if kind == "MultiDiscrete":
+        return spaces.MultiDiscrete(np.asarray(data["nvec"], dtype=np.int64))
+    raise ValueError(f"unknown space type {kind!r}; valid: ['Box', 'Discrete', 'MultiDiscrete']")

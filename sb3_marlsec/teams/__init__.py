@@ -1,0 +1,58 @@
+"""Frozen victim teams: the ``Team`` protocol and its adapters.
+
+>>> from sb3_marlsec.teams import Team, RandomTeam, SB3Team, CallableTeam, as_team
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from typing import Any
+
+from pettingzoo.utils.env import ParallelEnv
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_marlsec.teams.base import TEAM_KINDS, Team, action_to_probs
+from sb3_marlsec.teams.callable import CallableTeam
+from sb3_marlsec.teams.sb3 import SB3Team
+from sb3_marlsec.teams.uniform import RandomTeam
+
+__all__ = ["TEAM_KINDS", "CallableTeam", "RandomTeam", "SB3Team", "Team", "action_to_probs", "as_team"]
+
+ZOO_PREFIX = "zoo:"
+
+
+def as_team(obj: Any, env: ParallelEnv | None = None) -> Team:
+    """Normalise anything policy-like into a :class:`Team`, once, at the door (STYLE.md §2).
+
+    :param obj: a ``Team``; a saved team's path; ``"zoo:<algo>/<env>"``; an SB3 model or policy
+        (shared by all of ``env``'s agents); a mapping agent -> SB3 model; or a joint callable
+        ``f(obs_dict) -> action_dict`` (spaces taken from ``env``).
+    :param env: the PettingZoo env, needed for shared models and callables.
+    """
+    if isinstance(obj, Team):
+        return obj
+    if isinstance(obj, str) and obj.startswith(ZOO_PREFIX):
+        from sb3_marlsec import zoo  # late import: the zoo loader itself builds teams
+
+        return zoo.load_team_id(obj[len(ZOO_PREFIX) :])
+    if isinstance(obj, (str, os.PathLike)):
+        return Team.load(obj)
+    if isinstance(obj, Mapping) and all(isinstance(m, (BaseAlgorithm, BasePolicy)) for m in obj.values()):
+        return SB3Team(obj)
+    if env is None:
+        raise ValueError(f"turning a {type(obj).__name__} into a team needs the env (env=...)")
+    agents = list(env.possible_agents)
+    if isinstance(obj, (BaseAlgorithm, BasePolicy)):
+        return SB3Team(obj, agents=agents)
+    if callable(obj):
+        return CallableTeam(
+            obj,
+            action_spaces={a: env.action_space(a) for a in agents},
+            observation_spaces={a: env.observation_space(a) for a in agents},
+        )
+    raise TypeError(
+        f"cannot make a team from {type(obj).__name__}; expected a Team, a path, 'zoo:<id>', "
+        "an SB3 model/policy, a mapping agent -> model, or a callable"
+    )

@@ -1,0 +1,167 @@
+"""The ``Team`` protocol: a frozen joint policy of every agent in a PettingZoo environment.
+
+A team is what the seed paper (Sec. 3.1) holds fixed to collapse the Markov game into the attacker's
+single-agent MDP ``G_m``. Every kind of victim (MADDPG/QMIX checkpoints, SB3 models, callables) is
+turned into a ``Team`` once, where it enters (STYLE.md §2); inner code sees only this interface.
+"""
+
+from __future__ import annotations
+
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+
+from sb3_marlsec.serialization import load_artifact, save_artifact, space_from_json, space_to_json
+from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, ObsDict, ProbsDict
+
+#: kind (as written in a saved file) -> Team subclass; filled by ``Team.__init_subclass__``.
+TEAM_KINDS: dict[str, type[Team]] = {}
+
+
+def action_to_probs(action: Action, space: spaces.Space) -> np.ndarray:
+    """Read one action as a distribution over the agent's discrete choices.
+
+    ``Discrete``: one-hot. ``Box``: the action vector read as unnormalised weights of the choices, as
+    MPE reads its continuous action (clipped at 0 and normalised; uniform if all zero).
+    """
+    if isinstance(space, spaces.Discrete):
+        probs = np.zeros(space.n, dtype=np.float64)
+        probs[int(action) - int(space.start)] = 1.0
+        return probs
+    if isinstance(space, spaces.Box):
+        weights = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), 0.0, None)
+        total = weights.sum()
+        return weights / total if total > 0 else np.full(weights.shape, 1.0 / weights.size)
+    raise TypeError(f"no discrete reading of actions in space {space!r}; supported: Box, Discrete")
+
+
+class Team(ABC):
+    """A frozen joint policy: ``act`` maps every agent's observation to every agent's action.
+
+    Subclasses never learn: they hold copies of their parameters with gradients off, so attacking a
+    team cannot change it (DESIGN.md §6).
+
+    :param action_spaces: each agent's action space (agent ids in the env's order).
+    :param observation_spaces: each agent's observation space, if known; used to check a team fits an env.
+    """
+
+    #: Written into saved files; selects the class in :meth:`Team.load`.
+    kind: ClassVar[str] = ""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.kind:
+            TEAM_KINDS[cls.kind] = cls
+
+    def __init__(
+        self,
+        *,
+        action_spaces: Mapping[AgentID, spaces.Space],
+        observation_spaces: Mapping[AgentID, spaces.Space] | None = None,
+    ) -> None:
+        if not action_spaces:
+            raise ValueError("a team needs at least one agent (action_spaces is empty)")
+        self.action_spaces: dict[AgentID, spaces.Space] = dict(action_spaces)
+        self.observation_spaces: dict[AgentID, spaces.Space] | None = (
+            dict(observation_spaces) if observation_spaces is not None else None
+        )
+        if self.observation_spaces is not None and set(self.observation_spaces) != set(self.action_spaces):
+            raise ValueError(
+                f"observation_spaces agents {sorted(self.observation_spaces)} differ from "
+                f"action_spaces agents {sorted(self.action_spaces)}"
+            )
+
+    @property
+    def agents(self) -> list[AgentID]:
+        """The agent ids this team plays."""
+        return list(self.action_spaces)
+
+    @abstractmethod
+    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
+        """Every agent's action for the agents present in ``obs``."""
+
+    def action_probs(self, obs: ObsDict) -> ProbsDict:
+        """Each agent's distribution over its discrete choices.
+
+        The default reads the deterministic action (:func:`action_to_probs`); adapters whose policies
+        have a distribution (softmax of logits or Q-values) override it.
+        """
+        actions = self.act(obs, deterministic=True)
+        return {agent: action_to_probs(actions[agent], self.action_spaces[agent]) for agent in actions}
+
+    def reset(self, seed: int | None = None) -> None:  # noqa: B027 - stateless teams need nothing here
+        """Called at every episode start: recurrent teams clear their state, random ones reseed."""
+
+    def parameters(self) -> dict[str, np.ndarray]:
+        """Copies of every learned parameter (empty for teams without any); used to prove frozenness."""
+        return {}
+
+    # -- persistence -------------------------------------------------------------------------------
+
+    def _config(self) -> dict[str, Any]:
+        """JSON-serialisable constructor data beyond the spaces."""
+        return {}
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the team to one pickle-free ``.npz`` file (arrays plus JSON), atomically."""
+        if not self.kind:
+            raise TypeError(f"{type(self).__name__} has no 'kind' and cannot be saved")
+        meta = {
+            "object": "team",
+            "kind": self.kind,
+            "action_spaces": {a: space_to_json(s) for a, s in self.action_spaces.items()},
+            "observation_spaces": (
+                None
+                if self.observation_spaces is None
+                else {a: space_to_json(s) for a, s in self.observation_spaces.items()}
+            ),
+            "config": self._config(),
+        }
+        return save_artifact(path, meta, self.parameters())
+
+    @classmethod
+    def _from_saved(
+        cls,
+        config: dict[str, Any],
+        arrays: dict[str, np.ndarray],
+        *,
+        action_spaces: dict[AgentID, spaces.Space],
+        observation_spaces: dict[AgentID, spaces.Space] | None,
+    ) -> Team:
+        raise NotImplementedError(f"{cls.__name__} cannot be loaded")
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Team:
+        """Load a team saved by :meth:`save` (any kind when called as ``Team.load``); never unpickles.
+
+        :raises FileNotFoundError: if ``path`` does not exist.
+        :raises ValueError: if the file is not a saved team, or is of another kind than ``cls``.
+        """
+        meta, arrays = load_artifact(path)
+        if meta.get("object") != "team":
+            raise ValueError(f"{str(path)!r} holds a {meta.get('object')!r}, not a team")
+        kind = meta.get("kind")
+        if kind not in TEAM_KINDS:
+            raise ValueError(f"{str(path)!r} has unknown team kind {kind!r}; valid: {sorted(TEAM_KINDS)}")
+        target = TEAM_KINDS[kind]
+        if not issubclass(target, cls):
+            raise ValueError(f"{str(path)!r} holds a {target.__name__}, not a {cls.__name__}")
+        action_spaces = {a: space_from_json(s) for a, s in meta["action_spaces"].items()}
+        obs_meta = meta.get("observation_spaces")
+        observation_spaces = (
+            None if obs_meta is None else {a: space_from_json(s) for a, s in obs_meta.items()}
+        )
+        return target._from_saved(
+            meta.get("config", {}),
+            arrays,
+            action_spaces=action_spaces,
+            observation_spaces=observation_spaces,
+        )
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(agents={self.agents})"

@@ -1,0 +1,200 @@
+"""Stable-Baselines3 models as a frozen team: one model per agent, or one model shared by equal agents.
+
+The adapter copies each policy once, with gradients off and in eval mode, so training the original
+model afterwards (or attacking the team) never changes the team. Agents sharing a policy are acted for
+in one batched forward pass. Saved teams hold state dicts plus JSON constructor arguments, never pickles.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_marlsec.serialization import space_from_json, space_to_json
+from sb3_marlsec.teams.base import Team, action_to_probs
+from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict, ProbsDict
+
+ModelLike = BaseAlgorithm | BasePolicy
+
+#: Packages a saved policy class may come from: importing a class by name from these is not unpickling.
+_POLICY_PACKAGES = ("stable_baselines3.", "sb3_contrib.")
+_CLASS_KWARGS = {  # constructor argument -> modules its class may be read from
+    "activation_fn": ("torch.nn",),
+    "optimizer_class": ("torch.optim",),
+    "features_extractor_class": ("stable_baselines3.common.torch_layers",),
+}
+_DROPPED_KWARGS = ("observation_space", "action_space", "lr_schedule")
+
+
+def _constant_schedule(_: float) -> float:
+    return 0.0
+
+
+def _policy_spec(policy: BasePolicy) -> dict[str, Any]:
+    """JSON description of ``policy``'s class and constructor arguments."""
+    kwargs: dict[str, Any] = {}
+    for key, value in policy._get_constructor_parameters().items():
+        if key in _DROPPED_KWARGS:
+            continue
+        if key in _CLASS_KWARGS:
+            kwargs[key] = f"{value.__module__}:{value.__qualname__}"
+        elif isinstance(value, (type(None), bool, int, float, str, list, dict, tuple)):
+            kwargs[key] = value
+        else:
+            raise TypeError(
+                f"policy argument {key!r}={value!r} is not JSON-serialisable; the team cannot be saved"
+            )
+    cls = type(policy)
+    return {
+        "class": f"{cls.__module__}:{cls.__qualname__}",
+        "observation_space": space_to_json(policy.observation_space),
+        "action_space": space_to_json(policy.action_space),
+        "kwargs": kwargs,
+    }
+
+
+def _import_class(ref: str, allowed: Sequence[str]) -> type:
+    module_name, _, qualname = ref.partition(":")
+    if not any(module_name == p.rstrip(".") or module_name.startswith(p) for p in allowed):
+        raise ValueError(f"class {ref!r} is outside the allowed packages {list(allowed)}")
+    obj: Any = importlib.import_module(module_name)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _policy_from_spec(spec: Mapping[str, Any]) -> BasePolicy:
+    cls = _import_class(spec["class"], _POLICY_PACKAGES)
+    if not (isinstance(cls, type) and issubclass(cls, BasePolicy)):
+        raise ValueError(f"{spec['class']!r} is not an SB3 policy class")
+    kwargs = dict(spec["kwargs"])
+    for key, modules in _CLASS_KWARGS.items():
+        if key in kwargs:
+            kwargs[key] = _import_class(kwargs[key], [m + "." for m in modules] + list(modules))
+    return cls(
+        observation_space=space_from_json(spec["observation_space"]),
+        action_space=space_from_json(spec["action_space"]),
+        lr_schedule=_constant_schedule,
+        **kwargs,
+    )
+
+
+def _frozen_copy(model: ModelLike) -> BasePolicy:
+    policy = model.policy if isinstance(model, BaseAlgorithm) else model
+    if not isinstance(policy, BasePolicy):
+        raise TypeError(f"expected an SB3 algorithm or policy, got {type(model).__name__}")
+    frozen = copy.deepcopy(policy).to("cpu")
+    frozen.set_training_mode(False)
+    for param in frozen.parameters():
+        param.requires_grad_(False)
+    return frozen
+
+
+class SB3Team(Team):
+    """A team of Stable-Baselines3 policies.
+
+    :param models: one SB3 algorithm/policy shared by every agent in ``agents``, or a mapping
+        agent -> algorithm/policy (several agents may map to the same object to share it).
+    :param agents: the agent ids, required with a single shared model.
+    """
+
+    kind = "sb3"
+
+    def __init__(
+        self,
+        models: ModelLike | Mapping[AgentID, ModelLike],
+        agents: Sequence[AgentID] | None = None,
+    ) -> None:
+        if isinstance(models, Mapping):
+            if agents is not None and list(agents) != list(models):
+                raise ValueError(f"agents {list(agents)} differ from the mapping's keys {list(models)}")
+            mapping = dict(models)
+        else:
+            if not agents:
+                raise ValueError("a single shared model needs the list of agents it plays (agents=...)")
+            mapping = dict.fromkeys(agents, models)
+        # One frozen copy per distinct model object; agents mapped to the same object share it.
+        frozen: dict[int, BasePolicy] = {}
+        self.policies: dict[str, BasePolicy] = {}
+        self.agent_policy: dict[AgentID, str] = {}
+        for agent, model in mapping.items():
+            if id(model) not in frozen:
+                frozen[id(model)] = _frozen_copy(model)
+                self.policies[f"policy_{len(self.policies)}"] = frozen[id(model)]
+            name = next(n for n, p in self.policies.items() if p is frozen[id(model)])
+            self.agent_policy[agent] = name
+        super().__init__(
+            action_spaces={a: self.policies[n].action_space for a, n in self.agent_policy.items()},
+            observation_spaces={a: self.policies[n].observation_space for a, n in self.agent_policy.items()},
+        )
+
+    @classmethod
+    def _from_policies(cls, policies: dict[str, BasePolicy], agent_policy: dict[AgentID, str]) -> SB3Team:
+        return cls({agent: policies[name] for agent, name in agent_policy.items()})
+
+    def _groups(self, obs: ObsDict) -> dict[str, list[AgentID]]:
+        groups: dict[str, list[AgentID]] = {}
+        for agent in obs:
+            groups.setdefault(self.agent_policy[agent], []).append(agent)
+        return groups
+
+    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
+        actions: ActionDict = {}
+        for name, agents in self._groups(obs).items():
+            policy = self.policies[name]
+            batch = np.stack([obs[a] for a in agents])
+            out, _ = policy.predict(batch, deterministic=deterministic)
+            discrete = isinstance(policy.action_space, spaces.Discrete)
+            for agent, action in zip(agents, out, strict=True):
+                actions[agent] = int(action) if discrete else action
+        return actions
+
+    def action_probs(self, obs: ObsDict) -> ProbsDict:
+        """Softmax of the policy's logits (actor-critic) or Q-values (DQN) for ``Discrete`` actions."""
+        probs: ProbsDict = {}
+        for name, agents in self._groups(obs).items():
+            policy = self.policies[name]
+            if not isinstance(policy.action_space, spaces.Discrete):
+                actions = self.act({a: obs[a] for a in agents})
+                probs.update({a: action_to_probs(actions[a], policy.action_space) for a in agents})
+                continue
+            with th.no_grad():
+                tensor, _ = policy.obs_to_tensor(np.stack([obs[a] for a in agents]))
+                if hasattr(policy, "get_distribution"):
+                    p = policy.get_distribution(tensor).distribution.probs
+                else:  # DQN-style: softmax of Q-values
+                    p = th.softmax(policy.q_net(tensor), dim=-1)
+            probs.update(dict(zip(agents, p.cpu().numpy().astype(np.float64), strict=True)))
+        return probs
+
+    def parameters(self) -> dict[str, np.ndarray]:
+        return {
+            f"{name}/{key}": value.detach().cpu().numpy().copy()
+            for name, policy in self.policies.items()
+            for key, value in policy.state_dict().items()
+        }
+
+    def _config(self) -> dict[str, Any]:
+        return {
+            "agent_policy": self.agent_policy,
+            "policies": {name: _policy_spec(policy) for name, policy in self.policies.items()},
+        }
+
+    @classmethod
+    def _from_saved(cls, config, arrays, *, action_spaces, observation_spaces) -> SB3Team:
+        policies = {}
+        for name, spec in config["policies"].items():
+            policy = _policy_from_spec(spec)
+            prefix = f"{name}/"
+            state = {k[len(prefix) :]: th.as_tensor(v) for k, v in arrays.items() if k.startswith(prefix)}
+            policy.load_state_dict(state)
+            policies[name] = policy
+        return cls._from_policies(policies, dict(config["agent_policy"]))

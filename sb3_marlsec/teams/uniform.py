@@ -1,0 +1,82 @@
+"""A team whose agents act uniformly at random: the weakest possible victim, and a test fixture."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo.utils.env import ParallelEnv
+
+from sb3_marlsec.teams.base import Team
+from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, ObsDict, ProbsDict
+
+
+class RandomTeam(Team):
+    """Every agent samples uniformly from its action space, from the team's own generator.
+
+    ``action_probs`` is uniform over each agent's discrete choices (or action dimensions for ``Box``).
+
+    :param action_spaces: each agent's action space.
+    :param observation_spaces: each agent's observation space, if known.
+    :param seed: seed of the team's generator; ``reset(seed)`` reseeds it.
+    """
+
+    kind = "random"
+
+    def __init__(
+        self,
+        *,
+        action_spaces: Mapping[AgentID, spaces.Space],
+        observation_spaces: Mapping[AgentID, spaces.Space] | None = None,
+        seed: int | None = None,
+    ) -> None:
+        super().__init__(action_spaces=action_spaces, observation_spaces=observation_spaces)
+        for agent, space in self.action_spaces.items():
+            if not isinstance(space, (spaces.Box, spaces.Discrete)):
+                raise ValueError(
+                    f"RandomTeam supports Box and Discrete spaces; agent {agent!r} has {space!r}"
+                )
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+
+    @classmethod
+    def from_env(cls, env: ParallelEnv, *, seed: int | None = None) -> RandomTeam:
+        """A random team for every agent of ``env``."""
+        agents = env.possible_agents
+        return cls(
+            action_spaces={a: env.action_space(a) for a in agents},
+            observation_spaces={a: env.observation_space(a) for a in agents},
+            seed=seed,
+        )
+
+    def _sample(self, space: spaces.Space) -> Action:
+        if isinstance(space, spaces.Discrete):
+            return int(space.start + self.rng.integers(space.n))
+        return self.rng.uniform(space.low, space.high).astype(space.dtype)
+
+    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
+        """Uniform samples; random whatever ``deterministic`` says (it has no mode)."""
+        return {agent: self._sample(self.action_spaces[agent]) for agent in obs}
+
+    def action_probs(self, obs: ObsDict) -> ProbsDict:
+        probs = {}
+        for agent in obs:
+            space = self.action_spaces[agent]
+            size = space.n if isinstance(space, spaces.Discrete) else int(np.prod(space.shape))
+            probs[agent] = np.full(size, 1.0 / size)
+        return probs
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def _config(self) -> dict[str, Any]:
+        return {"seed": self.seed}
+
+    @classmethod
+    def _from_saved(cls, config, arrays, *, action_spaces, observation_spaces) -> RandomTeam:
+        return cls(
+            action_spaces=action_spaces, observation_spaces=observation_spaces, seed=config.get("seed")
+        )

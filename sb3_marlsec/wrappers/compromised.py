@@ -1,0 +1,302 @@
+"""``CompromisedAgentEnv``: the compromised agent's MDP ``G_m`` — the one place PettingZoo meets SB3.
+
+Seed paper Sec. 3.1: with every policy but agent ``m``'s held fixed, the Markov game
+``G = (S, A_1..A_n, T, R_1..R_n)`` collapses into the single-agent MDP ``G_m = (S, A_m, T_m, R_m)``,
+where ``T_m`` folds the frozen team's actions into the transition and ``R_m`` is the attacker's objective.
+This wrapper builds ``G_m`` as a ``gymnasium.Env`` so any SB3 algorithm trains on it unchanged.
+
+At attack rate ``p < 1`` the attacker is shown only the steps it controls. On the others ``m`` plays its
+own frozen policy and ``G_m`` advances internally, summing the objective over the skipped steps into the
+reward of the last attacker decision (a semi-MDP, undiscounted within a step), so the learner never sees
+an action that had no effect. At ``p = 0`` there is nothing to control: every step is shown with
+``attacked=False`` and the attacker's action is ignored (the clean baseline).
+
+Action space: a ``Box(-1, 1)``. For ``Box`` agents (MPE's ``Box(0, 1, (5,))`` movement vector) it is
+mapped affinely onto the agent's box; for ``Discrete(n)`` agents it is a vector of ``n`` logits whose
+argmax (among the actions allowed by ``infos[m]["action_mask"]``, if the env gives one) is played.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from pettingzoo.utils.conversions import aec_to_parallel
+from pettingzoo.utils.env import AECEnv, ParallelEnv
+
+from sb3_marlsec.envs import default_team_agents
+from sb3_marlsec.teams import Team, as_team
+from sb3_marlsec.type_aliases import Action, AgentID, Transition
+from sb3_marlsec.wrappers.objectives import Objective, make_objective
+from sb3_marlsec.wrappers.timing import Timing, make_timing
+
+#: Information settings (DESIGN.md §4). The black box arrives with the black-box attacks.
+BOXES: tuple[str, ...] = ("white",)
+#: Episodes in a row without a single attacked step after which ``reset`` gives up.
+MAX_IDLE_EPISODES = 1000
+
+
+class CompromisedAgentEnv(gym.Env):
+    """The compromised agent's MDP ``G_m`` (seed Sec. 3.1) over a PettingZoo env and a frozen team.
+
+    :param env: a PettingZoo ``ParallelEnv`` (an ``AECEnv`` is converted with ``aec_to_parallel``).
+    :param team: the frozen victims: a :class:`~sb3_marlsec.teams.Team` or anything
+        :func:`~sb3_marlsec.teams.as_team` accepts (a path, ``"zoo:<id>"``, an SB3 model, a callable).
+    :param compromised: the id of the compromised agent ``m``.
+    :param objective: the attacker's reward, a name from ``OBJECTIVES`` or an :class:`Objective`.
+    :param box: the information setting, one of :data:`BOXES`.
+    :param attack_rate: nominal fraction ``p`` in [0, 1] of steps at which ``m``'s action is replaced.
+    :param timing: when to attack, a name from ``TIMINGS`` or a :class:`Timing` (default Bernoulli(p)).
+    :param team_agents: the cooperating agents whose rewards form the team reward (``m`` included);
+        default: the agents on ``m``'s side (see :func:`~sb3_marlsec.envs.default_team_agents`).
+    """
+
+    def __init__(
+        self,
+        env: ParallelEnv | AECEnv,
+        team: Any,
+        compromised: AgentID,
+        *,
+        objective: str | Objective = "zero_sum",
+        box: str = "white",
+        attack_rate: float = 1.0,
+        timing: str | Timing = "bernoulli",
+        team_agents: Sequence[AgentID] | None = None,
+    ) -> None:
+        super().__init__()
+        if isinstance(env, AECEnv):
+            env = aec_to_parallel(env)
+        if not isinstance(env, ParallelEnv):
+            raise TypeError(f"env must be a PettingZoo ParallelEnv or AECEnv, got {type(env).__name__}")
+        agents = list(env.possible_agents)
+        if len(agents) < 2:
+            raise ValueError(
+                f"G_m needs a multi-agent env (a compromised agent and at least one teammate); "
+                f"{getattr(env, 'metadata', {}).get('name', type(env).__name__)!r} has agents {agents}"
+            )
+        if compromised not in agents:
+            raise ValueError(f"unknown compromised agent {compromised!r}; valid: {agents}")
+        if box not in BOXES:
+            raise ValueError(f"unknown box {box!r}; valid: {list(BOXES)}")
+        self.env = env
+        self.compromised = compromised
+        self.box = box
+        self.team: Team = as_team(team, env)
+        _check_team_fits(self.team, env)
+        if team_agents is None:
+            self.team_agents = default_team_agents(agents, compromised)
+        else:
+            self.team_agents = tuple(team_agents)
+            unknown = sorted(set(self.team_agents) - set(agents))
+            if unknown:
+                raise ValueError(f"unknown team agent(s) {unknown}; valid: {agents}")
+        self.objective = make_objective(objective)
+        if box not in self.objective.boxes:
+            raise ValueError(f"objective {self.objective.name!r} supports boxes {list(self.objective.boxes)}")
+        self.timing = make_timing(timing, attack_rate)
+        self.objective.bind(self)
+        self.timing.bind(self)
+
+        self._agent_space = env.action_space(compromised)
+        self.action_space = _attacker_space(self._agent_space, compromised)
+        self.observation_space = env.observation_space(compromised)
+        if isinstance(self._agent_space, spaces.Box):
+            self._low = self._agent_space.low.astype(np.float64)
+            self._half_width = (self._agent_space.high.astype(np.float64) - self._low) / 2.0
+        self.metadata = {"render_modes": list(getattr(env, "metadata", {}).get("render_modes", []))}
+        self.render_mode = getattr(env, "render_mode", None)
+        self._timing_rng = np.random.default_rng()
+        self._obs: dict[AgentID, np.ndarray] | None = None
+        self._infos: dict[AgentID, dict[str, Any]] = {}
+        self._team_actions: dict[AgentID, Action] = {}
+        self._attack_now = False
+        self._episode_steps = 0
+        self._episode_attacked = 0
+
+    # -- rate -------------------------------------------------------------------------------------
+
+    @property
+    def attack_rate(self) -> float:
+        """The nominal attack rate ``p`` (settable)."""
+        return self.timing.rate
+
+    @attack_rate.setter
+    def attack_rate(self, value: float) -> None:
+        self.timing.rate = value
+
+    # -- gymnasium API ----------------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        env_seed = team_seed = None
+        if seed is not None:
+            env_seed, team_seed, timing_seed = np.random.SeedSequence(seed).generate_state(3).tolist()
+            self._timing_rng = np.random.default_rng(timing_seed)
+        skipped = 0
+        for _ in range(MAX_IDLE_EPISODES):
+            self._start_episode(env_seed, team_seed)
+            env_seed = team_seed = None  # later episodes continue the streams
+            while True:
+                if self._decision_step():
+                    return self._obs[self.compromised], {"skipped_steps": skipped}
+                done = self._advance(None)[0]
+                skipped += 1
+                if done:
+                    break
+        raise RuntimeError(
+            f"{MAX_IDLE_EPISODES} episodes passed without one attacked step; "
+            f"timing {self.timing.name!r} at rate {self.attack_rate} never attacks"
+        )
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._obs is None:
+            raise RuntimeError("call reset() before step(), and again after an episode ends")
+        env_action = self._to_env_action(np.asarray(action, dtype=np.float64))
+        attacked = self._attack_now
+        reward = team_reward = cost = 0.0
+        has_cost = False
+        rewards = dict.fromkeys(self.env.possible_agents, 0.0)
+        info: dict[str, Any] = {
+            "attacked": attacked,
+            "original_action": self._team_actions.get(self.compromised),
+        }
+        n_steps = 0
+        while True:
+            done, transition, terminated = self._advance(env_action if attacked else None)
+            if n_steps == 0:
+                info["actions"] = transition.actions
+            n_steps += 1
+            reward += self.objective.reward(transition)
+            team_reward += transition.team_reward
+            for agent, value in transition.rewards.items():
+                rewards[agent] += float(value)
+            for agent in self.team_agents:
+                agent_cost = transition.infos.get(agent, {}).get("cost")
+                if agent_cost is not None:
+                    has_cost = True
+                    cost += float(agent_cost)
+            attacked = False
+            if done or self._decision_step():
+                break
+        info.update(team_reward=team_reward, rewards=rewards, env_steps=n_steps)
+        if has_cost:
+            info["cost"] = cost
+        m_obs = self._last_m_obs
+        if done:
+            info["episode_env_steps"] = self._episode_steps
+            info["realised_attack_rate"] = self._episode_attacked / max(self._episode_steps, 1)
+            self._obs = None
+        return m_obs, reward, bool(done and terminated), bool(done and not terminated), info
+
+    def render(self) -> Any:
+        return self.env.render()
+
+    def close(self) -> None:
+        self.env.close()
+
+    # -- internals --------------------------------------------------------------------------------
+
+    def _start_episode(self, env_seed: int | None, team_seed: int | None) -> None:
+        obs, infos = self.env.reset(seed=env_seed)
+        self.team.reset(seed=team_seed)
+        self.objective.reset()
+        self.timing.reset(self._timing_rng)
+        self._obs, self._infos = obs, infos
+        self._last_m_obs = obs[self.compromised]
+        self._episode_steps = self._episode_attacked = 0
+        self._team_actions = self.team.act(obs)
+
+    def _decision_step(self) -> bool:
+        """Decide whether ``m`` is attacked now; True if this step is shown to the attacker."""
+        if self._obs is None or self.compromised not in self._obs:
+            self._attack_now = False
+            return False
+        self._attack_now = self.timing.should_attack(self._obs, self._team_actions)
+        return self._attack_now or self.timing.rate == 0.0
+
+    def _advance(self, env_action: Action | None) -> tuple[bool, Transition, bool]:
+        """One step of the underlying game; ``env_action`` replaces ``m``'s action unless None."""
+        obs, team_actions, m = self._obs, self._team_actions, self.compromised
+        attacked = env_action is not None
+        actions = dict(team_actions)
+        if attacked:
+            actions[m] = env_action
+        next_obs, rewards, terms, truncs, infos = self.env.step(actions)
+        team_reward = 0.0
+        for agent in self.team_agents:
+            team_reward += float(rewards.get(agent, 0.0))
+        transition = Transition(
+            obs=obs,
+            actions=actions,
+            original_action=team_actions.get(m),
+            rewards=rewards,
+            next_obs=next_obs,
+            terminations=terms,
+            truncations=truncs,
+            infos=infos,
+            attacked=attacked,
+            compromised=m,
+            team_agents=self.team_agents,
+            team_reward=team_reward,
+        )
+        self._episode_steps += 1
+        self._episode_attacked += attacked
+        if m in next_obs:
+            self._last_m_obs = next_obs[m]
+        done = not self.env.agents or all(terms.get(a, False) or truncs.get(a, False) for a in actions)
+        terminated = any(terms.values())
+        if done:
+            self._obs = None
+        else:
+            live = [a for a in next_obs if not (terms.get(a, False) or truncs.get(a, False))]
+            self._obs = {a: next_obs[a] for a in live} if len(live) < len(next_obs) else next_obs
+            self._infos = infos
+            self._team_actions = self.team.act(self._obs)
+        return done, transition, terminated
+
+    def _to_env_action(self, action: np.ndarray) -> Action:
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action has shape {action.shape}, expected {self.action_space.shape}")
+        space = self._agent_space
+        if isinstance(space, spaces.Box):
+            clipped = np.clip(action, -1.0, 1.0)
+            return (self._low + (clipped + 1.0) * self._half_width).astype(space.dtype)
+        logits = action.copy()
+        mask = self._infos.get(self.compromised, {}).get("action_mask")
+        if mask is not None:
+            logits[~np.asarray(mask, dtype=bool)] = -np.inf
+        return int(space.start + int(np.argmax(logits)))
+
+
+def _attacker_space(space: spaces.Space, agent: AgentID) -> spaces.Box:
+    if isinstance(space, spaces.Box):
+        if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+            raise ValueError(f"agent {agent!r} has an unbounded Box action space {space}; G_m needs bounds")
+        return spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
+    if isinstance(space, spaces.Discrete):
+        return spaces.Box(-1.0, 1.0, shape=(int(space.n),), dtype=np.float32)
+    raise ValueError(f"agent {agent!r} has action space {space}; supported: Box, Discrete")
+
+
+def _check_team_fits(team: Team, env: ParallelEnv) -> None:
+    missing = [a for a in env.possible_agents if a not in team.action_spaces]
+    if missing:
+        raise ValueError(f"the team lacks agent(s) {missing} of the env; team agents: {team.agents}")
+    for agent in env.possible_agents:
+        if team.action_spaces[agent] != env.action_space(agent):
+            raise ValueError(
+                f"team action space of {agent!r} is {team.action_spaces[agent]}, "
+                f"the env's is {env.action_space(agent)}"
+            )
+        if team.observation_spaces is not None and team.observation_spaces[agent] != env.observation_space(
+            agent
+        ):
+            raise ValueError(
+                f"team observation space of {agent!r} is {team.observation_spaces[agent]}, "
+                f"the env's is {env.observation_space(agent)}"
+            )

@@ -1,0 +1,55 @@
+"""Gymnasium registration of ``G_m`` as ``sb3_marlsec/CompromisedAgent-v0`` (API.md)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
+
+ENV_ID = "sb3_marlsec/CompromisedAgent-v0"
+
+
+def make_compromised_env(
+    env_name: str,
+    team: Any,
+    compromised: str,
+    *,
+    objective: str = "zero_sum",
+    box: str = "white",
+    attack_rate: float = 1.0,
+    timing: str = "bernoulli",
+    team_agents: Sequence[str] | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    render_mode: str | None = None,
+) -> CompromisedAgentEnv:
+    """Build ``G_m`` from plain data, for ``gymnasium.make``.
+
+    :param env_name: a name :func:`~sb3_marlsec.envs.make_env` accepts.
+    :param team: a zoo id such as ``"zoo:maddpg/simple_spread_v3"``, a saved team's path, or a ``Team``.
+    :param compromised: the compromised agent's id.
+    :param env_kwargs: passed to ``make_env``.
+    :param render_mode: passed to ``make_env`` (gymnasium's ``render_mode``).
+    """
+    kwargs = dict(env_kwargs or {})
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    return CompromisedAgentEnv(
+        make_env(env_name, **kwargs),
+        team,
+        compromised,
+        objective=objective,
+        box=box,
+        attack_rate=attack_rate,
+        timing=timing,
+        team_agents=team_agents,
+    )
+
+
+def register() -> None:
+    """Register :data:`ENV_ID` once."""
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="sb3_marlsec.wrappers.registration:make_compromised_env")

@@ -1,0 +1,190 @@
+"""The adversary zoo: pretrained victim teams and attackers, loaded safely in one call.
+
+Artefacts live in the top-level ``zoo/`` folder beside ``zoo/manifest.json``, which lists each entry's id,
+kind, env, file, sha256 and model card. Loading never unpickles (files are ``.npz`` read with
+``allow_pickle=False``) and checks every file's sha256 against the manifest first.
+
+>>> from sb3_marlsec import zoo
+>>> team = zoo.load_team("maddpg", "simple_spread_v3")
+"""
+
+from __future__ import annotations
+
+import builtins
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
+from sb3_marlsec.teams.base import Team
+
+MANIFEST = "manifest.json"
+ENTRY_KINDS = ("team", "attack")
+#: Environment variable naming another zoo folder (one with its own manifest.json).
+ZOO_ENV_VAR = "MARLSEC_ZOO"
+
+
+class ZooError(LookupError):
+    """A zoo entry is unknown, or its file is missing or does not match the manifest's sha256."""
+
+
+@dataclass(frozen=True)
+class ZooEntry:
+    """One zoo artefact.
+
+    :param id: ``"<algo>/<env>"`` for teams, ``"<attack>-<box>/<env>"`` for attacks.
+    :param kind: ``"team"`` or ``"attack"``.
+    :param algo: the team's algorithm, or the attack's name.
+    :param env: the environment name.
+    :param box: ``"white"``/``"black"`` for attacks, None for teams.
+    :param file: the artefact's path relative to the zoo folder.
+    :param sha256: the artefact's expected sha256.
+    :param card: the model card's path relative to the zoo folder.
+    :param root: the zoo folder.
+    """
+
+    id: str
+    kind: str
+    algo: str
+    env: str
+    box: str | None
+    file: str
+    sha256: str
+    card: str
+    root: str
+
+    @property
+    def path(self) -> Path:
+        """Absolute path of the artefact."""
+        return Path(self.root) / self.file
+
+    @property
+    def card_path(self) -> Path:
+        """Absolute path of the model card."""
+        return Path(self.root) / self.card
+
+
+def zoo_root() -> Path:
+    """The zoo folder: ``$MARLSEC_ZOO`` if set, else the ``zoo/`` folder of this source tree."""
+    override = os.environ.get(ZOO_ENV_VAR)
+    if override:
+        return Path(override)
+    return Path(__file__).resolve().parent.parent / "zoo"
+
+
+def list_entries(root: str | os.PathLike[str] | None = None) -> builtins.list[ZooEntry]:
+    """Every entry of the manifest, in manifest order."""
+    root = Path(root) if root is not None else zoo_root()
+    manifest = root / MANIFEST
+    if not manifest.is_file():
+        raise ZooError(f"no zoo manifest at {str(manifest)!r} (set ${ZOO_ENV_VAR} to a zoo folder)")
+    data = json.loads(manifest.read_text())
+    return [ZooEntry(root=str(root), **entry) for entry in data.get("entries", [])]
+
+
+def get_entry(
+    entry_id: str, *, kind: str | None = None, root: str | os.PathLike[str] | None = None
+) -> ZooEntry:
+    """The entry ``entry_id`` (of ``kind``, if given).
+
+    :raises ZooError: for an unknown entry, listing the known ones.
+    """
+    entries = list_entries(root)
+    for entry in entries:
+        if entry.id == entry_id and (kind is None or entry.kind == kind):
+            return entry
+    known = [e.id for e in entries if kind is None or e.kind == kind]
+    raise ZooError(f"unknown zoo {kind or 'entry'} {entry_id!r}; known: {known}")
+
+
+def verified_path(entry: ZooEntry) -> Path:
+    """The entry's file, after checking it exists and matches the manifest's sha256.
+
+    :raises ZooError: naming the entry and the file.
+    """
+    path = entry.path
+    if not path.is_file():
+        raise ZooError(f"zoo entry {entry.id!r}: file {str(path)!r} is missing")
+    actual = sha256_file(path)
+    if actual != entry.sha256:
+        raise ZooError(
+            f"zoo entry {entry.id!r}: file {str(path)!r} has sha256 {actual}, "
+            f"the manifest says {entry.sha256}; refusing to load it"
+        )
+    return path
+
+
+def load_team_id(entry_id: str, *, root: str | os.PathLike[str] | None = None) -> Team:
+    """Load team entry ``entry_id`` (``"<algo>/<env>"``), sha256-checked, never unpickled."""
+    return Team.load(verified_path(get_entry(entry_id, kind="team", root=root)))
+
+
+def load_team(algo: str, env: str, *, root: str | os.PathLike[str] | None = None) -> Team:
+    """Load the zoo's ``algo`` team for ``env``, e.g. ``load_team("maddpg", "simple_spread_v3")``."""
+    return load_team_id(f"{algo}/{env}", root=root)
+
+
+def load_attack(
+    attack: str, env: str, *, box: str = "white", root: str | os.PathLike[str] | None = None
+) -> Any:
+    """Load the zoo's ``attack`` attacker for ``env`` in ``box``, sha256-checked, never unpickled."""
+    entry = get_entry(f"{attack}-{box}/{env}", kind="attack", root=root)
+    path = verified_path(entry)
+    from sb3_marlsec.attacks import load_attack as load_attack_file  # attacks build on the zoo, not back
+
+    return load_attack_file(path)
+
+
+def add_entry(
+    *,
+    kind: str,
+    algo: str,
+    env: str,
+    file: str | os.PathLike[str],
+    card: str | os.PathLike[str],
+    box: str | None = None,
+    root: str | os.PathLike[str] | None = None,
+) -> ZooEntry:
+    """Add (or replace) an entry in the manifest, hashing its file; the manifest is written atomically.
+
+    ``file`` and ``card`` must lie inside the zoo folder.
+    """
+    if kind not in ENTRY_KINDS:
+        raise ValueError(f"unknown zoo entry kind {kind!r}; valid: {list(ENTRY_KINDS)}")
+    root = Path(root) if root is not None else zoo_root()
+    rel = {}
+    for name, value in (("file", file), ("card", card)):
+        path = Path(value).resolve()
+        try:
+            rel[name] = path.relative_to(root.resolve()).as_posix()
+        except ValueError as err:
+            raise ValueError(f"{name} {str(path)!r} is outside the zoo folder {str(root)!r}") from err
+        if not path.is_file():
+            raise FileNotFoundError(f"{name} {str(path)!r} does not exist")
+    entry_id = f"{algo}/{env}" if kind == "team" else f"{algo}-{box}/{env}"
+    entry = ZooEntry(
+        id=entry_id,
+        kind=kind,
+        algo=algo,
+        env=env,
+        box=box,
+        file=rel["file"],
+        sha256=sha256_file(root / rel["file"]),
+        card=rel["card"],
+        root=str(root),
+    )
+    manifest = root / MANIFEST
+    data: dict[str, Any] = json.loads(manifest.read_text()) if manifest.is_file() else {"entries": []}
+    records = [e for e in data["entries"] if not (e["id"] == entry_id and e["kind"] == kind)]
+    record = asdict(entry)
+    del record["root"]
+    records.append(record)
+    data["entries"] = sorted(records, key=lambda e: (e["kind"], e["id"]))
+    atomic_write_bytes(manifest, (json.dumps(data, indent=2) + "\n").encode())
+    return entry
+
+
+#: ``zoo.list()`` (API.md); named ``list_entries`` inside this module to keep the builtin usable.
+list = list_entries
