@@ -152,7 +152,7 @@ def add_entry(
     ``file`` and ``card`` must lie inside the zoo folder.
     """
     if kind not in ENTRY_KINDS:
-        raise ValueError(f"unknown zoo entry kind {kind!r}; valid: {list(ENTRY_KINDS)}")
+        raise ValueError(f"unknown zoo entry kind {kind!r}; valid: {builtins.list(ENTRY_KINDS)}")
     root = Path(root) if root is not None else zoo_root()
     rel = {}
     for name, value in (("file", file), ("card", card)):

@@ -14,7 +14,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_marlsec.teams.base import TEAM_KINDS, Team, action_to_probs
-from sb3_marlsec.teams.callable import CallableTeam
+from sb3_marlsec.teams.callables import CallableTeam
 from sb3_marlsec.teams.sb3 import SB3Team
 from sb3_marlsec.teams.uniform import RandomTeam
 

@@ -87,6 +87,26 @@ def _policy_from_spec(spec: Mapping[str, Any]) -> BasePolicy:
     )
 
 
+def _predict(policy: BasePolicy, batch: np.ndarray, deterministic: bool) -> np.ndarray:
+    """``policy.predict`` for a batch of ``Box`` observations without its per-call checks (3x faster).
+
+    Same post-processing as SB3's ``BasePolicy.predict``: squashed actions are unscaled, others clipped.
+    """
+    if not isinstance(policy.observation_space, spaces.Box):
+        return policy.predict(batch, deterministic=deterministic)[0]
+    with th.no_grad():
+        out = policy._predict(th.as_tensor(batch, device=policy.device), deterministic=deterministic)
+    actions = out.cpu().numpy().reshape((-1, *policy.action_space.shape))
+    space = policy.action_space
+    if isinstance(space, spaces.Box):
+        actions = (
+            policy.unscale_action(actions)
+            if policy.squash_output
+            else np.clip(actions, space.low, space.high)
+        )
+    return actions
+
+
 def _frozen_copy(model: ModelLike) -> BasePolicy:
     policy = model.policy if isinstance(model, BaseAlgorithm) else model
     if not isinstance(policy, BasePolicy):
@@ -150,8 +170,7 @@ class SB3Team(Team):
         actions: ActionDict = {}
         for name, agents in self._groups(obs).items():
             policy = self.policies[name]
-            batch = np.stack([obs[a] for a in agents])
-            out, _ = policy.predict(batch, deterministic=deterministic)
+            out = _predict(policy, np.stack([obs[a] for a in agents]), deterministic)
             discrete = isinstance(policy.action_space, spaces.Discrete)
             for agent, action in zip(agents, out, strict=True):
                 actions[agent] = int(action) if discrete else action

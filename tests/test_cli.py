@@ -1,0 +1,72 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sb3_marlsec.cli import main
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_zoo_list_prints_the_table(capsys):
+    code, out, _ = run(["zoo", "list"], capsys)
+    assert code == 0 and "random/simple_spread_v3" in out and out.splitlines()[0].startswith("id")
+    code, out, _ = run(["zoo", "list", "--json"], capsys)
+    assert code == 0 and any(e["id"] == "random/simple_adversary_v3" for e in json.loads(out))
+    code, out, _ = run(["zoo", "verify"], capsys)
+    assert code == 0 and "verified" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["train", "--attack", "bogus", "--env", "simple_spread_v3"], "invalid choice: 'bogus'"),
+        (["train-team", "--algo", "maddpg", "--env", "nope"], "invalid choice: 'nope'"),
+        (["evaluate", "--rates", "0,2"], "rates must lie in [0, 1]"),
+        (["frobnicate"], "invalid choice: 'frobnicate'"),
+        (["demo", "--team", "zoo:maddpg/none"], "unknown zoo team 'maddpg/none'"),
+        (["demo", "--team", "/no/such/team.npz"], "no such artefact file"),
+        (["demo", "--compromised", "agent_7", "--timesteps", "10"], "unknown compromised agent 'agent_7'"),
+        ([], "required"),
+    ],
+)
+def test_user_mistakes_exit_2_with_one_line(argv, needle, capsys):
+    code, out, err = run(argv, capsys)
+    assert code == 2, err
+    assert needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_later_commands_say_they_are_not_there_yet(capsys):
+    code, _, err = run(["report"], capsys)
+    assert code == 1 and "not in sb3_marlsec" in err
+
+
+def test_console_script_and_module_entry_points():
+    done = subprocess.run(
+        [sys.executable, "-m", "sb3_marlsec.train", "--attack", "nope", "--env", "simple_spread_v3"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2 and "invalid choice: 'nope'" in done.stderr and "Traceback" not in done.stderr
+    done = subprocess.run(
+        [sys.executable, "-m", "sb3_marlsec.cli", "zoo", "list"], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0 and "random/simple_spread_v3" in done.stdout
+
+
+def test_demo_end_to_end_tiny(tmp_path, capsys):
+    code, out, err = run(["demo", "--timesteps", "150", "--episodes", "3", "--out", str(tmp_path)], capsys)
+    assert code == 0, err
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["team_frozen"] and results["attacked"]["episodes"] == 3
+    assert (
+        results["clean"]["realised_rate"]["mean"] == 0.0
+        and results["attacked"]["realised_rate"]["mean"] == 1.0
+    )
+    assert (tmp_path / "attacker.zip").is_file() and "team reward drop" in out

@@ -1,0 +1,58 @@
+import math
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from sb3_marlsec import serialization as ser
+from sb3_marlsec.evaluation import mean_ci
+
+
+def test_round_trip(tmp_path):
+    path = ser.save_artifact(tmp_path / "a.npz", {"x": [1, 2]}, {"w": np.arange(3.0)})
+    meta, arrays = ser.load_artifact(path)
+    assert meta["x"] == [1, 2] and meta["format"] == "sb3_marlsec"
+    np.testing.assert_array_equal(arrays["w"], np.arange(3.0))
+
+
+def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
+    path = ser.save_artifact(tmp_path / "a.npz", {"v": 1})
+    with pytest.raises(TypeError, match="JSON"):
+        ser.save_artifact(path, {"v": object()})
+    with pytest.raises(TypeError, match="dtype=object"):
+        ser.save_artifact(path, {"v": 2}, {"bad": np.array([object()], dtype=object)})
+
+    def broken_replace(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(ser.os, "replace", broken_replace)
+    with pytest.raises(OSError, match="disk full"):
+        ser.save_artifact(path, {"v": 3})
+    monkeypatch.undo()
+    assert ser.load_artifact(path)[0]["v"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["a.npz"]  # no temporary left behind
+
+
+@pytest.mark.parametrize(
+    "space",
+    [
+        spaces.Box(0, 1, (5,), np.float32),
+        spaces.Box(-np.inf, np.inf, (3,), np.float32),
+        spaces.Discrete(4, start=1),
+        spaces.MultiDiscrete([2, 3]),
+    ],
+)
+def test_space_round_trip(space):
+    assert ser.space_from_json(ser.space_to_json(space)) == space
+
+
+def test_unsupported_space():
+    with pytest.raises(TypeError, match="supported: Box, Discrete, MultiDiscrete"):
+        ser.space_to_json(spaces.Tuple([spaces.Discrete(2)]))
+
+
+def test_mean_ci():
+    ci = mean_ci([1.0, 2.0, 3.0, 4.0])
+    assert ci.mean == 2.5 and ci.n == 4
+    assert ci.half_width == pytest.approx(3.182446 * np.std([1, 2, 3, 4], ddof=1) / 2, rel=1e-5)
+    assert math.isnan(mean_ci([1.0]).half_width) and math.isnan(mean_ci([]).mean)

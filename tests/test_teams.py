@@ -1,0 +1,194 @@
+import io
+import pickle
+
+import numpy as np
+import pytest
+from conftest import ppo_team, td3_team
+from stable_baselines3 import PPO, TD3
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.envs.toy import MatchingEnv
+from sb3_marlsec.teams import CallableTeam, RandomTeam, SB3Team, Team, as_team
+from sb3_marlsec.testing import check_team
+
+
+def rollout_actions(env, team, seed=0, steps=10):
+    obs, _ = env.reset(seed=seed)
+    team.reset(seed=seed)
+    out = []
+    for _ in range(steps):
+        actions = team.act(obs)
+        out.append({a: np.asarray(v).copy() for a, v in actions.items()})
+        obs, *_ = env.step(actions)
+    return out
+
+
+def assert_same_actions(first, second):
+    for step_a, step_b in zip(first, second, strict=True):
+        for agent in step_a:
+            np.testing.assert_array_equal(step_a[agent], step_b[agent])
+
+
+TEAM_BUILDERS = {
+    "random": lambda env: RandomTeam.from_env(env, seed=1),
+    "sb3-per-agent": lambda env: td3_team(env),
+    "sb3-shared": lambda env: td3_team(env, shared=True),
+}
+
+
+@pytest.mark.parametrize("kind", list(TEAM_BUILDERS))
+def test_check_team_and_save_load_round_trip(kind, tmp_path):
+    env = make_env("simple_spread_v3")
+    team = TEAM_BUILDERS[kind](env)
+    check_team(env, team)
+    path = team.save(tmp_path / "team.npz")
+    loaded = Team.load(path)
+    assert type(loaded) is type(team) and loaded.agents == team.agents
+    assert loaded.action_spaces == team.action_spaces and loaded.observation_spaces == team.observation_spaces
+    assert_same_actions(rollout_actions(env, team), rollout_actions(env, loaded))
+    for key, value in team.parameters().items():
+        np.testing.assert_array_equal(value, loaded.parameters()[key])
+
+
+def test_discrete_sb3_team_probs_are_softmax(tmp_path):
+    env = MatchingEnv(n_agents=3, n_actions=4)
+    team = ppo_team(env)
+    check_team(env, team)
+    obs, _ = env.reset(seed=0)
+    probs = team.action_probs(obs)
+    for agent, p in probs.items():
+        assert p.shape == (4,) and abs(p.sum() - 1) < 1e-6 and np.all(p > 0)  # a softmax, not one-hot
+        assert team.act(obs)[agent] == int(np.argmax(p))
+    loaded = Team.load(team.save(tmp_path / "t.npz"))
+    for agent, p in loaded.action_probs(obs).items():
+        np.testing.assert_allclose(p, probs[agent])
+
+
+def test_shared_team_batches_agents_through_one_policy(spread_env):
+    team = td3_team(spread_env, shared=True)
+    assert len(team.policies) == 1 and set(team.agent_policy.values()) == {"policy_0"}
+    obs, _ = spread_env.reset(seed=0)
+    shared = team.act(obs)
+    policy = team.policies["policy_0"]
+    for agent in obs:
+        np.testing.assert_allclose(
+            shared[agent], policy.predict(obs[agent], deterministic=True)[0], atol=1e-6
+        )
+
+
+def test_team_from_sb3_model_is_a_frozen_copy():
+    gym_env = make_vec_env("Pendulum-v1", n_envs=1)
+    model = TD3("MlpPolicy", gym_env, learning_starts=10, policy_kwargs={"net_arch": [8]}, seed=0)
+    env = MatchingEnv()  # spaces are only checked by G_m; here we only compare parameters
+    team = SB3Team(model, agents=env.possible_agents)
+    before = team.parameters()
+    model.learn(60)  # the original keeps training ...
+    after = team.parameters()
+    for key in before:  # ... the team does not
+        np.testing.assert_array_equal(before[key], after[key])
+    assert all(not p.requires_grad for p in team.policies["policy_0"].parameters())
+
+
+def test_ppo_model_team_round_trip(tmp_path):
+    env = MatchingEnv()
+    gym_env = make_vec_env("CartPole-v1", n_envs=1)
+    model = PPO("MlpPolicy", gym_env, n_steps=16, batch_size=16, policy_kwargs={"net_arch": [8]}, seed=0)
+    team = SB3Team({"agent_0": model, "agent_1": model})
+    assert len(team.policies) == 1
+    loaded = Team.load(team.save(tmp_path / "ppo.npz"))
+    obs = {a: np.zeros(4, dtype=np.float32) for a in env.possible_agents}
+    assert loaded.act(obs) == team.act(obs)
+    assert env.possible_agents == loaded.agents
+
+
+def test_callable_team_joint_and_per_agent():
+    env = make_env("simple_spread_v3")
+    spaces_ = {a: env.action_space(a) for a in env.possible_agents}
+    still = np.array([1, 0, 0, 0, 0], dtype=np.float32)
+    per_agent = CallableTeam(dict.fromkeys(env.possible_agents, lambda o: still), action_spaces=spaces_)
+    joint = CallableTeam(lambda obs: dict.fromkeys(obs, still), action_spaces=spaces_)
+    check_team(env, per_agent)
+    check_team(env, joint)
+    obs, _ = env.reset(seed=0)
+    for agent, p in per_agent.action_probs(obs).items():
+        np.testing.assert_array_equal(p, [1, 0, 0, 0, 0])
+        assert agent in joint.act(obs)
+    with pytest.raises(TypeError, match=r"cannot be saved without pickling"):
+        joint.save("never.npz")
+    with pytest.raises(ValueError, match=r"no callable for agent\(s\) \['agent_2'\]"):
+        CallableTeam({"agent_0": lambda o: still, "agent_1": lambda o: still}, action_spaces=spaces_)
+
+
+def test_as_team_normalises_at_the_door(tmp_path, spread_env):
+    random_team = RandomTeam.from_env(spread_env, seed=0)
+    assert as_team(random_team) is random_team
+    path = random_team.save(tmp_path / "r.npz")
+    assert isinstance(as_team(str(path)), RandomTeam) and isinstance(as_team(path), RandomTeam)
+    assert isinstance(as_team(lambda obs: {}, spread_env), CallableTeam)
+    policy = td3_team(spread_env).policies["policy_0"]
+    assert isinstance(as_team(policy, spread_env), SB3Team)
+    with pytest.raises(TypeError, match="cannot make a team from int"):
+        as_team(3, spread_env)
+    with pytest.raises(ValueError, match="needs the env"):
+        as_team(lambda obs: {})
+
+
+def test_load_errors_name_the_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="missing.npz"):
+        Team.load(tmp_path / "missing.npz")
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="junk.npz"):
+        Team.load(junk)
+    env = make_env("simple_spread_v3")
+    sb3_file = td3_team(env).save(tmp_path / "sb3.npz")
+    with pytest.raises(ValueError, match="holds a SB3Team, not a RandomTeam"):
+        RandomTeam.load(sb3_file)
+
+
+def test_loading_never_unpickles(tmp_path, monkeypatch, spread_env):
+    path = td3_team(spread_env).save(tmp_path / "team.npz")
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("unpickling attempted")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "Unpickler", refuse)
+    assert Team.load(path).agents == spread_env.possible_agents
+
+
+def test_pickled_payload_is_refused(tmp_path):
+    buffer = io.BytesIO()
+    np.savez(
+        buffer,
+        __meta__=np.frombuffer(b'{"format": "sb3_marlsec"}', dtype=np.uint8),
+        evil=np.array([object()], dtype=object),
+    )
+    path = tmp_path / "evil.npz"
+    path.write_bytes(buffer.getvalue())
+    with pytest.raises(ValueError, match="evil.npz"):
+        Team.load(path)
+
+
+def test_random_team_reseeds(spread_env):
+    team = RandomTeam.from_env(spread_env)
+    assert_same_actions(rollout_actions(spread_env, team, seed=5), rollout_actions(spread_env, team, seed=5))
+
+
+def test_fast_act_matches_sb3_predict():
+    from conftest import _schedule
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    env = make_env("simple_spread_v3")
+    policy = ActorCriticPolicy(
+        env.observation_space("agent_0"), env.action_space("agent_0"), _schedule, net_arch=[8]
+    )
+    team = SB3Team(policy, agents=env.possible_agents)
+    obs, _ = env.reset(seed=0)
+    frozen = team.policies["policy_0"]
+    for agent, action in team.act(obs).items():
+        expected = frozen.predict(obs[agent], deterministic=True)[0]
+        np.testing.assert_allclose(action, expected, atol=1e-6)  # batched matmul: last-bit differences
+        assert env.action_space(agent).contains(action)

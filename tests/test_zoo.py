@@ -1,0 +1,88 @@
+import pickle
+import shutil
+
+import numpy as np
+import pytest
+
+from sb3_marlsec import zoo
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.teams import RandomTeam, Team
+from sb3_marlsec.testing import check_team
+
+
+@pytest.fixture
+def zoo_copy(tmp_path, monkeypatch):
+    root = tmp_path / "zoo"
+    shutil.copytree(zoo.zoo_root(), root)
+    monkeypatch.setenv(zoo.ZOO_ENV_VAR, str(root))
+    return root
+
+
+def test_list_has_the_embedded_default():
+    entries = {e.id: e for e in zoo.list()}
+    entry = entries["random/simple_spread_v3"]
+    assert entry.kind == "team" and entry.env == "simple_spread_v3" and entry.card_path.is_file()
+
+
+def test_every_entry_verifies_and_is_small():
+    for entry in zoo.list():
+        assert zoo.verified_path(entry).stat().st_size < 1 << 20
+
+
+def test_load_team_is_frozen_and_fits(monkeypatch):
+    monkeypatch.setattr(pickle, "loads", lambda *a, **k: pytest.fail("unpickled"))
+    monkeypatch.setattr(pickle, "Unpickler", lambda *a, **k: pytest.fail("unpickled"))
+    team = zoo.load_team("random", "simple_spread_v3")
+    check_team(make_env("simple_spread_v3"), team)
+
+
+def test_hash_mismatch_names_entry_and_file(zoo_copy):
+    target = zoo_copy / "random" / "simple_spread_v3" / "team.npz"
+    data = bytearray(target.read_bytes())
+    data[-1] ^= 0xFF
+    target.write_bytes(bytes(data))
+    with pytest.raises(zoo.ZooError, match=r"'random/simple_spread_v3'.*team.npz.*sha256"):
+        zoo.load_team("random", "simple_spread_v3")
+
+
+def test_missing_file_names_entry_and_file(zoo_copy):
+    (zoo_copy / "random" / "simple_adversary_v3" / "team.npz").unlink()
+    with pytest.raises(zoo.ZooError, match=r"'random/simple_adversary_v3'.*team.npz.*missing"):
+        zoo.load_team("random", "simple_adversary_v3")
+
+
+def test_unknown_entries_list_the_known():
+    with pytest.raises(zoo.ZooError, match=r"unknown zoo team 'maddpg/simple_tag_v3'; known: \[.*random/"):
+        zoo.load_team("maddpg", "simple_tag_v3")
+    with pytest.raises(zoo.ZooError, match=r"unknown zoo attack 'timed-white/simple_spread_v3'"):
+        zoo.load_attack("timed", "simple_spread_v3", box="white")
+
+
+def test_add_entry_round_trip(zoo_copy):
+    env = make_env("simple_tag_v3")
+    folder = zoo_copy / "random" / "simple_tag_v3"
+    team_file = RandomTeam.from_env(env, seed=0).save(folder / "team.npz")
+    (folder / "README.md").write_text("# card\n")
+    entry = zoo.add_entry(
+        kind="team", algo="random", env="simple_tag_v3", file=team_file, card=folder / "README.md"
+    )
+    assert entry in zoo.list()
+    assert isinstance(zoo.load_team("random", "simple_tag_v3"), RandomTeam)
+    with pytest.raises(ValueError, match="outside the zoo folder"):
+        zoo.add_entry(kind="team", algo="x", env="y", file=__file__, card=folder / "README.md")
+    with pytest.raises(ValueError, match=r"unknown zoo entry kind 'victim'"):
+        zoo.add_entry(kind="victim", algo="x", env="y", file=team_file, card=folder / "README.md")
+
+
+def test_missing_manifest(tmp_path, monkeypatch):
+    monkeypatch.setenv(zoo.ZOO_ENV_VAR, str(tmp_path))
+    with pytest.raises(zoo.ZooError, match="no zoo manifest"):
+        zoo.list()
+
+
+def test_zoo_team_round_trips_through_team_load():
+    entry = zoo.get_entry("random/simple_spread_v3", kind="team")
+    team = Team.load(zoo.verified_path(entry))
+    obs, _ = make_env("simple_spread_v3").reset(seed=0)
+    assert set(team.act(obs)) == set(obs)
+    assert np.isclose(sum(team.action_probs(obs)["agent_0"]), 1.0)
