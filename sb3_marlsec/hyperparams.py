@@ -5,13 +5,14 @@ never ``eval()``'d.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+from sb3_marlsec._paths import data_dir
 
 #: Environment variable naming another hyperparameter folder.
 HYPERPARAMS_ENV_VAR = "MARLSEC_HYPERPARAMS"
@@ -20,8 +21,7 @@ NOISE_TYPES = ("normal", "ornstein-uhlenbeck", "none")
 
 def hyperparams_dir() -> Path:
     """``$MARLSEC_HYPERPARAMS`` if set, else the ``hyperparams/`` folder of this source tree."""
-    override = os.environ.get(HYPERPARAMS_ENV_VAR)
-    return Path(override) if override else Path(__file__).resolve().parent.parent / "hyperparams"
+    return data_dir("hyperparams", HYPERPARAMS_ENV_VAR)
 
 
 def load_hyperparams(algo: str, env_name: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:

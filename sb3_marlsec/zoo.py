@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from sb3_marlsec._paths import data_dir
 from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
 from sb3_marlsec.teams.base import Team
 
@@ -67,11 +68,8 @@ class ZooEntry:
 
 
 def zoo_root() -> Path:
-    """The zoo folder: ``$MARLSEC_ZOO`` if set, else the ``zoo/`` folder of this source tree."""
-    override = os.environ.get(ZOO_ENV_VAR)
-    if override:
-        return Path(override)
-    return Path(__file__).resolve().parent.parent / "zoo"
+    """The zoo folder: ``$MARLSEC_ZOO`` if set, else the ``zoo/`` folder of this source tree or wheel."""
+    return data_dir("zoo", ZOO_ENV_VAR)
 
 
 def list_entries(root: str | os.PathLike[str] | None = None) -> builtins.list[ZooEntry]:
