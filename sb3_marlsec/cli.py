@@ -20,7 +20,6 @@ EXIT_USAGE = 2
 ATTACK_CHOICES = ("random", "timed", "counterfactual", "zero_sum")
 TEAM_ALGOS = ("maddpg", "qmix")
 NOT_YET = {
-    "train-team": "victim trainers (MADDPG, QMIX)",
     "train": "the attack trainers",
     "evaluate": "attack evaluation",
     "report": "the Table-2 report",
@@ -66,8 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train-team", help="train a victim team")
     p.add_argument("--algo", choices=TEAM_ALGOS, required=True)
     env_arg(p)
-    p.add_argument("--timesteps", type=int)
+    p.add_argument("--timesteps", type=int, help="env steps (default: n_timesteps of the YAML)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", help="run folder (default runs/<algo>/<env>/seed<seed>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
+    p.add_argument("--no-tensorboard", action="store_true")
 
     p = sub.add_parser("train", help="train an attacker")
     p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
@@ -130,6 +133,31 @@ def _zoo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_team(args: argparse.Namespace) -> int:
+    from sb3_marlsec.training import parse_overrides, train_team
+
+    if args.algo == "qmix":
+        raise UsageError("train-team: --algo qmix arrives with the SMAX work; available: maddpg")
+    if args.timesteps is not None and args.timesteps < 1:
+        raise UsageError(f"train-team: --timesteps must be >= 1, got {args.timesteps}")
+    result = train_team(
+        args.algo,
+        args.env,
+        seed=args.seed,
+        timesteps=args.timesteps,
+        out=args.out,
+        resume=args.resume,
+        overrides=parse_overrides(args.hp),
+        progress_bar=sys.stderr.isatty(),
+        tensorboard=not args.no_tensorboard,
+    )
+    print(f"{result.num_timesteps} env steps in {result.wall_time:.0f} s; run folder {result.out}")
+    if result.best is not None:
+        best = result.best
+        print(f"best validation {best['metric']} {best['value']:.3f} at {best['timesteps']} steps")
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from sb3_marlsec.demo import format_results, run_demo
 
@@ -161,6 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _zoo(args)
         if args.command == "demo":
             return _demo(args)
+        if args.command == "train-team":
+            return _train_team(args)
         print(
             f"marlsec {args.command}: {NOT_YET[args.command]} are not in sb3_marlsec {__version__} yet",
             file=sys.stderr,

@@ -15,10 +15,20 @@ from stable_baselines3.common.policies import BasePolicy
 
 from sb3_marlsec.teams.base import TEAM_KINDS, Team, action_to_probs
 from sb3_marlsec.teams.callables import CallableTeam
+from sb3_marlsec.teams.maddpg import MADDPGTeam
 from sb3_marlsec.teams.sb3 import SB3Team
 from sb3_marlsec.teams.uniform import RandomTeam
 
-__all__ = ["TEAM_KINDS", "CallableTeam", "RandomTeam", "SB3Team", "Team", "action_to_probs", "as_team"]
+__all__ = [
+    "TEAM_KINDS",
+    "CallableTeam",
+    "MADDPGTeam",
+    "RandomTeam",
+    "SB3Team",
+    "Team",
+    "action_to_probs",
+    "as_team",
+]
 
 ZOO_PREFIX = "zoo:"
 

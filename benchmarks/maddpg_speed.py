@@ -1,0 +1,154 @@
+"""MADDPG speed: env steps/s, updates/s, the batched update against a per-agent loop, time to quality.
+
+The per-agent baseline below does the same update (same batch, same losses) with one ``nn.Sequential``
+actor and critic and one Adam per agent, in a Python loop over agents — how MADDPG is usually written.
+Both run in this process on the same batches.
+
+    python benchmarks/maddpg_speed.py [--env simple_spread_v3] [--updates 100] \
+        [--run runs/maddpg/simple_spread_v3/seed0]
+
+``--run`` reads a ``marlsec train-team`` run's ``evaluations.jsonl`` and prints the wall time at which the
+validation metric first reached the goal (simple_spread: 1.60 occupied landmarks; simple_adversary:
+squared distance 0.17).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from torch import nn
+
+from sb3_marlsec.marl import MADDPG
+from sb3_marlsec.marl.buffer import JointBatch
+from sb3_marlsec.marl.layout import gumbel_softmax
+
+GOALS = {
+    "simple_spread_v3": ("occupied_landmarks", 1.60, True),
+    "simple_adversary_v3": ("target_sq_distance", 0.17, False),
+}
+
+
+def mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(itertools.pairwise(sizes)):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class LoopMADDPG:
+    """Per-agent reference: the update of :meth:`MADDPG.train_step`, one agent at a time."""
+
+    def __init__(self, algo: MADDPG) -> None:
+        lay, cfg = algo.layout, algo.config
+        hidden = list(cfg.net_arch)
+        self.algo = algo
+        self.actors = [mlp([lay.max_obs, *hidden, lay.max_act]) for _ in lay.agents]
+        self.critics = [mlp([lay.critic_dim, *hidden, 1]) for _ in lay.agents]
+        self.actor_targets = [mlp([lay.max_obs, *hidden, lay.max_act]) for _ in lay.agents]
+        self.critic_targets = [mlp([lay.critic_dim, *hidden, 1]) for _ in lay.agents]
+        self.actor_opts = [th.optim.Adam(m.parameters(), lr=cfg.learning_rate) for m in self.actors]
+        self.critic_opts = [th.optim.Adam(m.parameters(), lr=cfg.learning_rate) for m in self.critics]
+
+    def train_step(self, batch: JointBatch) -> None:
+        algo, cfg, lay = self.algo, self.algo.config, self.algo.layout
+        masks = algo.masks
+        with th.no_grad():
+            next_logits = th.stack([m(batch.next_obs[:, i]) for i, m in enumerate(self.actor_targets)])
+            next_actions = gumbel_softmax(next_logits, masks).transpose(0, 1)
+            next_in = algo._critic_input(batch.next_obs, next_actions)
+        for i in range(lay.n_agents):
+            with th.no_grad():
+                y = batch.rewards[:, i] + cfg.gamma * (1 - batch.dones) * self.critic_targets[i](
+                    next_in
+                ).squeeze(-1)
+            q = self.critics[i](algo._critic_input(batch.obs, batch.actions)).squeeze(-1)
+            loss = (q - y).pow(2).mean()
+            self.critic_opts[i].zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.critics[i].parameters(), cfg.max_grad_norm)
+            self.critic_opts[i].step()
+        for i in range(lay.n_agents):
+            logits = th.stack([m(batch.obs[:, j]) for j, m in enumerate(self.actors)])
+            own = gumbel_softmax(logits, masks).transpose(0, 1)
+            actions = batch.actions.clone()
+            actions[:, i] = own[:, i]
+            q = self.critics[i](algo._critic_input(batch.obs, actions)).squeeze(-1)
+            loss = -q.mean() + cfg.actor_reg * logits[i, :, : lay.act_dims[i]].pow(2).mean()
+            self.actor_opts[i].zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.actors[i].parameters(), cfg.max_grad_norm)
+            self.actor_opts[i].step()
+        with th.no_grad():
+            for nets, targets in ((self.actors, self.actor_targets), (self.critics, self.critic_targets)):
+                for net, tgt in zip(nets, targets, strict=True):
+                    for p, tp in zip(net.parameters(), tgt.parameters(), strict=True):
+                        tp.lerp_(p, cfg.tau)
+
+
+def rate(fn, n: int) -> float:
+    fn()
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return n / (time.perf_counter() - start)
+
+
+def time_to_goal(run: Path, env_name: str) -> str:
+    metric, goal, higher = GOALS[env_name]
+    records = [json.loads(line) for line in (run / "evaluations.jsonl").read_text().splitlines()]
+    for rec in records:
+        if (rec[metric] >= goal) if higher else (rec[metric] <= goal):
+            minutes = rec["wall_time"] / 60
+            return f"{metric} {rec[metric]:.3f} reached {goal} at {rec['timesteps']} steps, {minutes:.1f} min"
+    best = max(records, key=lambda r: r[metric] if higher else -r[metric])
+    return (
+        f"goal {goal} not reached in {records[-1]['timesteps']} steps "
+        f"({records[-1]['wall_time'] / 60:.1f} min); "
+        f"best {metric} {best[metric]:.3f} at {best['timesteps']} steps"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--env", default="simple_spread_v3")
+    parser.add_argument("--updates", type=int, default=100)
+    parser.add_argument("--collect", type=int, default=20_000, help="env steps for the collection rate")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--run", type=Path, help="a train-team run folder, for the time to the goal")
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+
+    algo = MADDPG(args.env, seed=0, learning_starts=10**12, buffer_size=args.collect + 10_000)
+    start = time.perf_counter()
+    algo.learn(args.collect)
+    steps_per_s = algo.num_timesteps / (time.perf_counter() - start)
+    rng = np.random.default_rng(0)
+    batch = algo.buffer.sample(algo.config.batch_size, rng)
+    loop = LoopMADDPG(algo)
+    batched_ups, loop_ups = [], []
+    for _ in range(3):  # interleaved rounds
+        batched_ups.append(rate(lambda: algo.train_step(batch), args.updates))
+        loop_ups.append(rate(lambda: loop.train_step(batch), args.updates))
+    b, lp = float(np.median(batched_ups)), float(np.median(loop_ups))
+    print(
+        f"env {args.env}, {algo.layout.n_agents} agents, batch {algo.config.batch_size}, "
+        f"net {list(algo.config.net_arch)}, torch threads {args.threads}"
+    )
+    print(f"collection ({algo.config.n_envs} envs in lockstep): {steps_per_s:,.0f} env steps/s")
+    print(f"updates/s: batched {b:.1f}, per-agent loop {lp:.1f}; batched speed-up {b / lp:.2f}x (goal >= 2x)")
+    if args.run is not None:
+        print(time_to_goal(args.run, args.env))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,23 @@
+# MADDPG victim teams (sb3_marlsec.marl.MADDPG). Keyed by env name; `default` applies to every env and
+# is overridden key by key. Algorithm keys are MADDPGConfig fields; run keys: n_timesteps, eval_freq,
+# eval_episodes, checkpoint_freq, env_kwargs. Defaults start from the original settings (lr 1e-2,
+# gamma 0.95, batch 1024, 2x64 units, tau 0.01, an update every 100 env steps).
+default:
+  n_timesteps: 1500000
+  eval_freq: 50000
+  eval_episodes: 100
+  checkpoint_freq: 200000
+  learning_rate: 0.01
+  gamma: 0.95
+  batch_size: 1024
+  net_arch: [64, 64]
+  tau: 0.01
+  train_freq: 100
+  gradient_steps: 1
+  buffer_size: 1000000
+  learning_starts: 25600
+  max_grad_norm: 0.5
+  actor_reg: 0.001
+  n_envs: 8
+simple_spread_v3: {}
+simple_adversary_v3: {}

@@ -1,0 +1,126 @@
+"""How agents of different sizes sit in padded arrays, and MADDPG's policy head over 5-way movement logits.
+
+MADDPG (Lowe et al. 2017) plays MPE's discrete movement through a Gumbel-softmax over the actor's
+logits; the softmax vector itself is the MPE continuous action (``Box(0, 1, (5,))``). Agents that also
+speak (``simple_reference``, ``simple_world_comm``'s leader) have a second categorical segment for the
+message; each segment gets its own softmax.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+#: MPE's movement choices: no-op, -x, +x, -y, +y.
+MOVE_DIM = 5
+
+
+def segments_of(act_dim: int) -> tuple[int, ...]:
+    """Categorical segments of an MPE continuous action: movement (5) then message, or one segment."""
+    return (MOVE_DIM, act_dim - MOVE_DIM) if act_dim > MOVE_DIM else (act_dim,)
+
+
+@dataclass(frozen=True)
+class AgentLayout:
+    """Static layout of agents in padded arrays.
+
+    :param agents: agent ids, in the env's order.
+    :param obs_dims: each agent's observation size.
+    :param act_dims: each agent's action size.
+    """
+
+    agents: tuple[str, ...]
+    obs_dims: tuple[int, ...]
+    act_dims: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if not (len(self.agents) == len(self.obs_dims) == len(self.act_dims)) or not self.agents:
+            raise ValueError(f"inconsistent layout: {self}")
+
+    @classmethod
+    def from_spaces(
+        cls, observation_spaces: Mapping[str, spaces.Space], action_spaces: Mapping[str, spaces.Space]
+    ) -> AgentLayout:
+        """The layout of Box-observation, Box-action agents (MPE with ``continuous_actions=True``)."""
+        for agent, space in {**observation_spaces, **action_spaces}.items():
+            if not (isinstance(space, spaces.Box) and len(space.shape) == 1):
+                raise ValueError(f"MADDPG needs flat Box spaces; agent {agent!r} has {space}")
+        agents = tuple(action_spaces)
+        return cls(
+            agents=agents,
+            obs_dims=tuple(int(observation_spaces[a].shape[0]) for a in agents),
+            act_dims=tuple(int(action_spaces[a].shape[0]) for a in agents),
+        )
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.agents)
+
+    @property
+    def max_obs(self) -> int:
+        return max(self.obs_dims)
+
+    @property
+    def max_act(self) -> int:
+        return max(self.act_dims)
+
+    @property
+    def critic_dim(self) -> int:
+        """Size of the centralised critic's input ``(o_1..o_N, a_1..a_N)``."""
+        return sum(self.obs_dims) + sum(self.act_dims)
+
+    def index(self, dims: tuple[int, ...], width: int) -> th.Tensor:
+        """Positions of the real (unpadded) entries in a flattened ``[A * width]`` array."""
+        return th.tensor([i * width + j for i, d in enumerate(dims) for j in range(d)], dtype=th.long)
+
+    def segment_masks(self) -> th.Tensor:
+        """``[S, A, max_act]`` booleans: entry of segment ``s`` of each agent (S = most segments)."""
+        segs = [segments_of(d) for d in self.act_dims]
+        masks = th.zeros(max(len(s) for s in segs), self.n_agents, self.max_act, dtype=th.bool)
+        for a, seg in enumerate(segs):
+            start = 0
+            for s, size in enumerate(seg):
+                masks[s, a, start : start + size] = True
+                start += size
+        return masks
+
+    def pad_obs(self, obs: Mapping[str, np.ndarray], out: np.ndarray) -> np.ndarray:
+        """Write each present agent's observation into row ``a`` of ``out`` (``[A, max_obs]``)."""
+        for a, (agent, dim) in enumerate(zip(self.agents, self.obs_dims, strict=True)):
+            if agent in obs:
+                out[a, :dim] = obs[agent]
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        return {"agents": list(self.agents), "obs_dims": list(self.obs_dims), "act_dims": list(self.act_dims)}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> AgentLayout:
+        return cls(tuple(data["agents"]), tuple(data["obs_dims"]), tuple(data["act_dims"]))
+
+
+def segmented_softmax(logits: th.Tensor, masks: th.Tensor) -> th.Tensor:
+    """Softmax of ``logits`` (``[A, B, max_act]``) within each segment; padded entries get 0.
+
+    :param masks: ``[S, A, max_act]`` from :meth:`AgentLayout.segment_masks`.
+    """
+    out = th.zeros_like(logits)
+    neg_inf = th.finfo(logits.dtype).min
+    for mask in masks:  # at most two segments
+        m = mask.unsqueeze(1)
+        if not bool(m.any()):
+            continue
+        part = th.softmax(th.where(m, logits, neg_inf), dim=-1)
+        out = out + th.where(m, part, 0.0)
+    return out
+
+
+def gumbel_softmax(logits: th.Tensor, masks: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
+    """A Gumbel-softmax sample (temperature 1, as MADDPG's reference code) within each segment."""
+    u = th.rand(logits.shape, generator=generator, dtype=logits.dtype).clamp_(1e-10, 1.0 - 1e-7)
+    return segmented_softmax(logits - th.log(-th.log(u)), masks)

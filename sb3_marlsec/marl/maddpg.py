@@ -1,0 +1,340 @@
+"""MADDPG (Lowe et al. 2017, "Multi-Agent Actor-Critic for Mixed Cooperative-Competitive Environments"),
+batched over agents.
+
+Centralised critics ``Q_i(x, a_1..a_N)`` with ``x = (o_1..o_N)`` and decentralised actors ``mu_i(o_i)``
+(Lowe et al., Eq. 5-6): each critic regresses on ``y = r_i + gamma * Q'_i(x', a'_1..a'_N)`` with target
+actors' actions ``a'_j = mu'_j(o'_j)``; each actor ascends ``Q_i(x, a_1..mu_i(o_i)..a_N)`` with the other
+agents' actions from the replay buffer. Discrete movement is played through a Gumbel-softmax over the
+actor's logits; its softmax vector is the MPE continuous action. All agents' actors and critics are
+:class:`~sb3_marlsec.marl.batched.BatchedMLP`: one grouped matmul per layer for all agents.
+
+Seeds: training episodes use env seeds ``TRAIN_SEED_BASE * (seed + 1) + episode``; evaluation seeds
+(:data:`VALIDATION_SEED`, :data:`TEST_SEED`) are far above, so they are never used in training.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from pettingzoo.utils.env import ParallelEnv
+
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.marl.batched import BatchedMLP
+from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
+from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
+from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.teams.maddpg import MADDPGTeam
+
+TRAIN_SEED_BASE = 10_000_000
+VALIDATION_SEED = 1_000_000_000
+TEST_SEED = 2_000_000_000
+CHECKPOINT_FORMAT = "sb3_marlsec.maddpg.checkpoint/1"
+
+
+@dataclass(frozen=True)
+class MADDPGConfig:
+    """MADDPG hyperparameters (defaults: the original paper's, Lowe et al. 2017, App. ``openai/maddpg``).
+
+    :param learning_rate: Adam step size of actors and critics.
+    :param gamma: discount.
+    :param batch_size: transitions per update.
+    :param net_arch: hidden sizes of actors and critics.
+    :param tau: soft target update rate.
+    :param train_freq: env steps (summed over parallel envs) between updates.
+    :param gradient_steps: updates each time.
+    :param buffer_size: replay capacity.
+    :param learning_starts: env steps before the first update.
+    :param max_grad_norm: per-agent gradient norm clip.
+    :param actor_reg: weight of the squared-logit regulariser on the actor (reference code: 1e-3).
+    :param n_envs: parallel envs stepped in lockstep (one batched actor call for all).
+    """
+
+    learning_rate: float = 1e-2
+    gamma: float = 0.95
+    batch_size: int = 1024
+    net_arch: tuple[int, ...] = (64, 64)
+    tau: float = 0.01
+    train_freq: int = 100
+    gradient_steps: int = 1
+    buffer_size: int = 1_000_000
+    learning_starts: int = 25_600
+    max_grad_norm: float = 0.5
+    actor_reg: float = 1e-3
+    n_envs: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_envs"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1 or self.learning_rate <= 0:
+            raise ValueError(f"need 0 < gamma <= 1, 0 < tau <= 1, learning_rate > 0; got {self}")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> MADDPGConfig:
+        """Build from plain data (YAML), naming unknown keys."""
+        valid = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - valid)
+        if unknown:
+            raise ValueError(f"unknown MADDPG hyperparameter(s) {unknown}; valid: {sorted(valid)}")
+        values = dict(data)
+        if "net_arch" in values:
+            values["net_arch"] = tuple(int(h) for h in values["net_arch"])
+        return cls(**values)
+
+
+class MADDPG:
+    """MADDPG victim trainer, batched over agents.
+
+    :param env: an env name for :func:`~sb3_marlsec.envs.make_env` (continuous actions).
+    :param seed: seed of network initialisation, exploration noise, replay sampling and env episodes.
+    :param env_kwargs: passed to ``make_env``.
+    :param hyperparams: :class:`MADDPGConfig` fields.
+    """
+
+    def __init__(
+        self, env: str, seed: int = 0, *, env_kwargs: Mapping[str, Any] | None = None, **hyperparams: Any
+    ) -> None:
+        self.env_name = env
+        self.env_kwargs = dict(env_kwargs or {})
+        self.seed = int(seed)
+        self.config = MADDPGConfig.from_dict(hyperparams)
+        self.envs: list[ParallelEnv] = [make_env(env, **self.env_kwargs) for _ in range(self.config.n_envs)]
+        probe = self.envs[0]
+        agents = list(probe.possible_agents)
+        self.action_spaces = {a: probe.action_space(a) for a in agents}
+        self.observation_spaces = {a: probe.observation_space(a) for a in agents}
+        self.layout = AgentLayout.from_spaces(self.observation_spaces, self.action_spaces)
+        lay, hidden = self.layout, self.config.net_arch
+
+        th.manual_seed(self.seed)
+        self.actor = BatchedMLP(lay.n_agents, lay.max_obs, hidden, lay.max_act)
+        self.critic = BatchedMLP(lay.n_agents, lay.critic_dim, hidden, 1)
+        self.actor_target = BatchedMLP(lay.n_agents, lay.max_obs, hidden, lay.max_act)
+        self.critic_target = BatchedMLP(lay.n_agents, lay.critic_dim, hidden, 1)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        for net in (self.actor_target, self.critic_target):
+            net.requires_grad_(False)
+        self.actor_opt = th.optim.Adam(self.actor.parameters(), lr=self.config.learning_rate)
+        self.critic_opt = th.optim.Adam(self.critic.parameters(), lr=self.config.learning_rate)
+
+        self.buffer = JointReplayBuffer(self.config.buffer_size, lay.n_agents, lay.max_obs, lay.max_act)
+        self.rng = np.random.default_rng(self.seed)
+        self.generator = th.Generator().manual_seed(self.seed)
+        self.masks = lay.segment_masks()
+        self.obs_index = lay.index(lay.obs_dims, lay.max_obs)
+        self.act_index = lay.index(lay.act_dims, lay.max_act)
+        self.act_mask = th.zeros(lay.n_agents, 1, lay.max_act, dtype=th.bool)
+        for a, d in enumerate(lay.act_dims):
+            self.act_mask[a, 0, :d] = True
+        self.eye = th.eye(lay.n_agents, dtype=th.bool).view(lay.n_agents, 1, lay.n_agents, 1)
+
+        self.num_timesteps = 0
+        self.num_episodes = 0
+        self.num_updates = 0
+        self.episode_returns: list[list[float]] = []  # per finished episode: each agent's return
+        self.last_losses: dict[str, float] = {}
+        self.wall_time = 0.0
+
+    # -- acting -----------------------------------------------------------------------------------
+
+    @property
+    def team(self) -> MADDPGTeam:
+        """The current actors as a frozen :class:`~sb3_marlsec.teams.maddpg.MADDPGTeam` (a copy)."""
+        return MADDPGTeam(
+            self.actor,
+            self.layout,
+            action_spaces=self.action_spaces,
+            observation_spaces=self.observation_spaces,
+            hidden=self.config.net_arch,
+        )
+
+    def _explore(self, obs: np.ndarray) -> np.ndarray:
+        """Gumbel-softmax actions ``[E, A, max_act]`` for padded observations ``[E, A, max_obs]``."""
+        with th.no_grad():
+            logits = self.actor(th.from_numpy(obs).transpose(0, 1))
+            return gumbel_softmax(logits, self.masks, self.generator).transpose(0, 1).numpy()
+
+    # -- learning ---------------------------------------------------------------------------------
+
+    def learn(
+        self,
+        total_timesteps: int,
+        *,
+        progress_bar: bool = False,
+        callback: Callable[[MADDPG], bool | None] | None = None,
+    ) -> MADDPG:
+        """Train until ``num_timesteps`` (env steps over all parallel envs) reaches ``total_timesteps``.
+
+        Episodes run in lockstep across the parallel envs; ``callback(self)`` is called after each round of
+        episodes and stops training by returning ``False``. Calling ``learn`` again continues.
+        """
+        lay, cfg = self.layout, self.config
+        n_envs = cfg.n_envs
+        obs = np.zeros((n_envs, lay.n_agents, lay.max_obs), dtype=np.float32)
+        next_obs = np.zeros_like(obs)
+        rewards = np.zeros((n_envs, lay.n_agents), dtype=np.float32)
+        dones = np.zeros(n_envs, dtype=np.float32)
+        slots = [(i, a, d) for i, (a, d) in enumerate(zip(lay.agents, lay.act_dims, strict=True))]
+        bar = None
+        if progress_bar:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=total_timesteps, initial=min(self.num_timesteps, total_timesteps), unit="step")
+        start = time.perf_counter()
+        next_update = (self.num_timesteps // cfg.train_freq + 1) * cfg.train_freq
+        try:
+            while self.num_timesteps < total_timesteps:
+                returns = np.zeros((n_envs, lay.n_agents))
+                for e, env in enumerate(self.envs):
+                    o, _ = env.reset(seed=TRAIN_SEED_BASE * (self.seed + 1) + self.num_episodes + e)
+                    obs[e] = 0.0
+                    lay.pad_obs(o, obs[e])
+                done = False
+                while not done:
+                    actions = self._explore(obs)
+                    next_obs[:] = 0.0
+                    for e, env in enumerate(self.envs):
+                        joint = {a: actions[e, i, :d] for i, a, d in slots}
+                        o, r, term, _, _ = env.step(joint)
+                        lay.pad_obs(o, next_obs[e])
+                        rewards[e] = [r[a] for a in lay.agents]
+                        dones[e] = float(any(term[a] for a in lay.agents))
+                        done = done or not env.agents
+                    if done and any(env.agents for env in self.envs):
+                        raise RuntimeError("MADDPG needs episodes of equal length in every parallel env")
+                    self.buffer.add(obs, actions, rewards, next_obs, dones)
+                    returns += rewards
+                    obs, next_obs = next_obs, obs
+                    self.num_timesteps += n_envs
+                    if bar is not None:
+                        bar.update(n_envs)
+                    while self.num_timesteps >= next_update:
+                        next_update += cfg.train_freq
+                        if self.num_timesteps >= cfg.learning_starts and self.buffer.size >= cfg.batch_size:
+                            for _ in range(cfg.gradient_steps):
+                                self.train_step(self.buffer.sample(cfg.batch_size, self.rng))
+                self.num_episodes += n_envs
+                self.episode_returns.extend(returns.tolist())
+                if callback is not None and callback(self) is False:
+                    break
+        finally:
+            self.wall_time += time.perf_counter() - start
+            if bar is not None:
+                bar.close()
+        return self
+
+    def _critic_input(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        batch = obs.shape[0]
+        obs_flat = obs.reshape(batch, -1).index_select(1, self.obs_index)
+        act_flat = actions.reshape(batch, -1).index_select(1, self.act_index)
+        return th.cat([obs_flat, act_flat], dim=1)
+
+    def train_step(self, batch: JointBatch) -> dict[str, float]:
+        """One batched update of every agent's critic, then actor, then the targets."""
+        cfg, lay = self.config, self.layout
+        obs_t = batch.obs.transpose(0, 1)  # [A, B, max_obs]
+        with th.no_grad():
+            next_logits = self.actor_target(batch.next_obs.transpose(0, 1))
+            next_actions = gumbel_softmax(next_logits, self.masks, self.generator).transpose(0, 1)
+            q_next = self.critic_target(self._critic_input(batch.next_obs, next_actions)).squeeze(
+                -1
+            )  # [A, B]
+            target = batch.rewards.T + cfg.gamma * (1.0 - batch.dones).unsqueeze(0) * q_next
+
+        q = self.critic(self._critic_input(batch.obs, batch.actions)).squeeze(-1)
+        critic_loss = (q - target).pow(2).mean(dim=1).sum()  # agents are independent: sum of MSEs
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic.per_model_grad_norm_clip_(cfg.max_grad_norm)
+        self.critic_opt.step()
+
+        logits = self.actor(obs_t)  # [A, B, max_act]
+        own = gumbel_softmax(logits, self.masks, self.generator).transpose(0, 1)  # [B, A, max_act]
+        # Copy i of the joint action has agent i's action from its actor, the others' from the buffer.
+        joint = th.where(self.eye, own.unsqueeze(0), batch.actions.unsqueeze(0))  # [A, B, A, max_act]
+        n, b = lay.n_agents, batch.obs.shape[0]
+        act_flat = joint.reshape(n, b, -1).index_select(2, self.act_index)
+        obs_flat = batch.obs.reshape(b, -1).index_select(1, self.obs_index).unsqueeze(0).expand(n, -1, -1)
+        q_pi = self.critic(th.cat([obs_flat, act_flat], dim=2)).squeeze(-1)
+        reg = th.where(self.act_mask, logits, 0.0).pow(2).sum(-1) / self.act_mask.sum(-1)
+        actor_loss = (-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1)).sum()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
+        self.actor_opt.step()
+        self.critic.zero_grad(set_to_none=True)  # the actor loss also reached the critic
+
+        with th.no_grad():
+            for net, tgt in ((self.actor, self.actor_target), (self.critic, self.critic_target)):
+                for p, tp in zip(net.parameters(), tgt.parameters(), strict=True):
+                    tp.lerp_(p, cfg.tau)
+        self.num_updates += 1
+        self.last_losses = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
+        return self.last_losses
+
+    # -- checkpoints ------------------------------------------------------------------------------
+
+    def state_dict(self, *, include_buffer: bool = True) -> dict[str, Any]:
+        """Everything needed to resume training exactly where it stopped."""
+        state: dict[str, Any] = {
+            "format": CHECKPOINT_FORMAT,
+            "env_name": self.env_name,
+            "env_kwargs": self.env_kwargs,
+            "seed": self.seed,
+            "config": {**asdict(self.config), "net_arch": list(self.config.net_arch)},
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(),
+            "counters": {
+                "num_timesteps": self.num_timesteps,
+                "num_episodes": self.num_episodes,
+                "num_updates": self.num_updates,
+                "wall_time": self.wall_time,
+            },
+            "episode_returns": th.tensor(self.episode_returns, dtype=th.float64),
+        }
+        if include_buffer:
+            state["buffer"] = self.buffer.state_dict()
+        return state
+
+    def save(self, path: str | os.PathLike[str], *, include_buffer: bool = True) -> Path:
+        """Write a training checkpoint atomically (torch format, loaded with ``weights_only=True``)."""
+        buffer = io.BytesIO()
+        th.save(self.state_dict(include_buffer=include_buffer), buffer)
+        return atomic_write_bytes(path, buffer.getvalue())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], **overrides: Any) -> MADDPG:
+        """Rebuild a trainer from :meth:`save`'s checkpoint (``overrides`` replace hyperparameters)."""
+        state = th.load(path, weights_only=True)
+        if state.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{str(path)!r} is not a MADDPG checkpoint ({CHECKPOINT_FORMAT})")
+        config = {**state["config"], **overrides}
+        algo = cls(state["env_name"], state["seed"], env_kwargs=state["env_kwargs"], **config)
+        for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
+            getattr(algo, name).load_state_dict(state[name])
+        algo.rng.bit_generator.state = state["rng"]
+        algo.generator.set_state(state["generator"])
+        counters = state["counters"]
+        algo.num_timesteps = int(counters["num_timesteps"])
+        algo.num_episodes = int(counters["num_episodes"])
+        algo.num_updates = int(counters["num_updates"])
+        algo.wall_time = float(counters["wall_time"])
+        algo.episode_returns = state["episode_returns"].tolist()
+        if "buffer" in state:
+            algo.buffer.load_state_dict(state["buffer"])
+        return algo

@@ -1,0 +1,190 @@
+"""The outer loop of ``marlsec train-team``: config, logging, evaluation, atomic checkpoints and resume.
+
+It composes a victim trainer (:class:`~sb3_marlsec.marl.MADDPG`) rather than subclassing it (STYLE.md §3).
+A run folder holds ``config.yml`` (the resolved configuration), ``checkpoint.pt`` (written atomically,
+replay buffer included, at episode boundaries), ``team.npz`` (the latest frozen team), ``best_team.npz``
+(best validation metric), ``evaluations.jsonl`` and TensorBoard logs under ``tb/``. An interrupted run
+resumes from its last checkpoint with ``--resume``; a folder with a checkpoint is never overwritten
+without it.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from sb3_marlsec.evaluation import HEADLINE, evaluate_team
+from sb3_marlsec.hyperparams import load_hyperparams
+from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED
+from sb3_marlsec.serialization import atomic_write_bytes
+
+TEAM_ALGOS = ("maddpg",)
+#: Keys of ``hyperparams/<algo>.yml`` that configure the run rather than the algorithm.
+RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "env_kwargs")
+RUN_DEFAULTS = {
+    "n_timesteps": 1_000_000,
+    "eval_freq": 50_000,
+    "eval_episodes": 100,
+    "checkpoint_freq": 200_000,
+}
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a training run left: its folder, the final checkpoint's counters and the best evaluation."""
+
+    out: Path
+    num_timesteps: int
+    wall_time: float
+    best: dict[str, Any] | None
+
+
+def parse_overrides(pairs: list[str]) -> dict[str, Any]:
+    """``["batch_size=512", "net_arch=[128,128]"]`` -> a dict, values read as YAML (never ``eval``'d)."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"hyperparameter override {pair!r} is not KEY=VALUE")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def default_out(algo: str, env_name: str, seed: int) -> Path:
+    return Path("runs") / algo / env_name / f"seed{seed}"
+
+
+def _resolve(algo: str, env_name: str, overrides: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    config = load_hyperparams(algo, env_name, dict(overrides))
+    run = {**RUN_DEFAULTS, **{k: config.pop(k) for k in RUN_KEYS if k in config}}
+    return run, config
+
+
+def train_team(
+    algo: str,
+    env_name: str,
+    *,
+    seed: int = 0,
+    timesteps: int | None = None,
+    out: str | Path | None = None,
+    resume: bool = False,
+    overrides: Mapping[str, Any] | None = None,
+    progress_bar: bool = False,
+    tensorboard: bool = True,
+) -> RunResult:
+    """Train (or resume) a victim team; see the module docstring for what the run folder holds."""
+    if algo not in TEAM_ALGOS:
+        raise ValueError(f"unknown team algorithm {algo!r}; valid: {list(TEAM_ALGOS)}")
+    out = Path(out) if out is not None else default_out(algo, env_name, seed)
+    checkpoint = out / "checkpoint.pt"
+    if checkpoint.exists() and not resume:
+        raise ValueError(f"{str(out)!r} already holds a checkpoint; pass --resume, or choose another --out")
+    if resume and not checkpoint.exists():
+        raise FileNotFoundError(f"nothing to resume: no checkpoint at {str(checkpoint)!r}")
+    if resume:
+        saved = yaml.safe_load((out / "config.yml").read_text())
+        run, config = saved["run"], saved["hyperparams"]
+        run.update({k: v for k, v in dict(overrides or {}).items() if k in RUN_KEYS})
+        if timesteps is not None:
+            run["n_timesteps"] = int(timesteps)
+        trainer = MADDPG.load(checkpoint)
+    else:
+        run, config = _resolve(algo, env_name, overrides or {})
+        if timesteps is not None:
+            run["n_timesteps"] = int(timesteps)
+        trainer = MADDPG(env_name, seed, env_kwargs=run.get("env_kwargs"), **config)
+        out.mkdir(parents=True, exist_ok=True)
+    resolved = {
+        "algo": algo,
+        "env": env_name,
+        "seed": trainer.seed,
+        "run": run,
+        "hyperparams": config,
+    }
+    atomic_write_bytes(out / "config.yml", yaml.safe_dump(resolved, sort_keys=False).encode())
+
+    writer = None
+    if tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(out / "tb"), purge_step=trainer.num_timesteps or None)
+    metric, higher_better = HEADLINE.get(env_name, ("team_reward", True))
+    best_file = out / "best.json"
+    best: dict[str, Any] | None = json.loads(best_file.read_text()) if best_file.exists() else None
+    marks = {
+        "eval": trainer.num_timesteps // run["eval_freq"],
+        "checkpoint": trainer.num_timesteps // run["checkpoint_freq"],
+    }
+    reported = len(trainer.episode_returns)
+
+    def evaluate(algo_: MADDPG) -> None:
+        nonlocal best
+        result = evaluate_team(env_name, algo_.team, n_episodes=run["eval_episodes"], seed=VALIDATION_SEED)
+        value = result.metrics[metric].mean if metric in result.metrics else result.team_reward.mean
+        record = {
+            "timesteps": algo_.num_timesteps,
+            "wall_time": base_wall + (time.perf_counter() - started),
+            "team_reward": result.team_reward.mean,
+            "team_reward_ci": result.team_reward.half_width,
+            **{k: v.mean for k, v in result.metrics.items()},
+            "episodes": result.episodes,
+            "seed": result.seed,
+        }
+        with open(out / "evaluations.jsonl", "a") as handle:
+            handle.write(json.dumps(record) + "\n")
+        if writer is not None:
+            writer.add_scalar("eval/team_reward", result.team_reward.mean, algo_.num_timesteps)
+            for key, ci in result.metrics.items():
+                writer.add_scalar(f"eval/{key}", ci.mean, algo_.num_timesteps)
+        if best is None or ((value > best["value"]) == higher_better and value != best["value"]):
+            best = {"metric": metric, "value": value, **record}
+            algo_.team.save(out / "best_team.npz")
+            atomic_write_bytes(best_file, (json.dumps(best, indent=2) + "\n").encode())
+
+    def callback(algo_: MADDPG) -> bool:
+        nonlocal reported
+        if writer is not None and len(algo_.episode_returns) > reported:
+            recent = np.asarray(algo_.episode_returns[reported:])
+            writer.add_scalar(
+                "train/episode_return_mean", float(recent.sum(axis=1).mean()), algo_.num_timesteps
+            )
+            for key, value in algo_.last_losses.items():
+                writer.add_scalar(f"train/{key}", value, algo_.num_timesteps)
+            reported = len(algo_.episode_returns)
+        if algo_.num_timesteps // run["eval_freq"] > marks["eval"]:
+            marks["eval"] = algo_.num_timesteps // run["eval_freq"]
+            evaluate(algo_)
+        if algo_.num_timesteps // run["checkpoint_freq"] > marks["checkpoint"]:
+            marks["checkpoint"] = algo_.num_timesteps // run["checkpoint_freq"]
+            algo_.save(checkpoint)
+            algo_.team.save(out / "team.npz")
+        return True
+
+    base_wall, started = trainer.wall_time, time.perf_counter()
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        trainer.learn(run["n_timesteps"], progress_bar=progress_bar, callback=callback)
+        if (
+            trainer.num_timesteps % run["eval_freq"]
+            and trainer.num_timesteps > marks["eval"] * run["eval_freq"]
+        ):
+            evaluate(trainer)  # the final team, unless the last periodic evaluation just saw it
+    finally:  # interrupted or not, keep what was trained
+        signal.signal(signal.SIGTERM, previous)
+        trainer.save(checkpoint)
+        trainer.team.save(out / "team.npz")
+        if writer is not None:
+            writer.close()
+    return RunResult(out=out, num_timesteps=trainer.num_timesteps, wall_time=trainer.wall_time, best=best)
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")

@@ -1,0 +1,147 @@
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_marlsec import CompromisedAgentEnv
+from sb3_marlsec.cli import main
+from sb3_marlsec.envs import ENV_NAMES, make_env
+from sb3_marlsec.marl import MADDPG
+from sb3_marlsec.marl.batched import BatchedMLP
+from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
+from sb3_marlsec.teams import MADDPGTeam, Team
+from sb3_marlsec.testing import check_compromised_env, check_team
+
+TINY = {
+    "n_envs": 2,
+    "batch_size": 32,
+    "learning_starts": 100,
+    "train_freq": 50,
+    "net_arch": [16],
+    "buffer_size": 2000,
+}
+
+
+def tiny(env_name="simple_spread_v3", seed=0, **kw):
+    return MADDPG(env_name, seed=seed, **{**TINY, **kw})
+
+
+@pytest.mark.parametrize("env_name", ENV_NAMES)
+def test_tiny_run_on_every_scenario(env_name):
+    algo = tiny(env_name).learn(300)
+    assert algo.num_timesteps >= 300 and algo.num_updates > 0
+    check_team(make_env(env_name), algo.team, n_steps=30)
+
+
+def test_same_seed_same_curve_and_resume_is_exact(tmp_path):
+    straight = tiny(seed=3).learn(400)
+    again = tiny(seed=3).learn(400)
+    np.testing.assert_array_equal(straight.episode_returns, again.episode_returns)
+    interrupted = tiny(seed=3).learn(200)
+    interrupted.save(tmp_path / "ckpt.pt")
+    resumed = MADDPG.load(tmp_path / "ckpt.pt").learn(400)
+    np.testing.assert_array_equal(straight.episode_returns, resumed.episode_returns)
+    for key, value in straight.team.parameters().items():
+        np.testing.assert_array_equal(value, resumed.team.parameters()[key])
+    other = tiny(seed=4).learn(400)
+    assert not np.array_equal(straight.episode_returns, other.episode_returns)
+
+
+def test_team_save_load_identical_actions_and_frozen(tmp_path):
+    algo = tiny().learn(200)
+    team = algo.team
+    loaded = Team.load(team.save(tmp_path / "team.npz"))
+    assert isinstance(loaded, MADDPGTeam)
+    env = make_env("simple_spread_v3")
+    obs, _ = env.reset(seed=0)
+    for _ in range(10):
+        a, b = team.act(obs), loaded.act(obs)
+        for agent in a:
+            np.testing.assert_array_equal(a[agent], b[agent])
+        obs, *_ = env.step(a)
+    before = loaded.parameters()
+    algo.learn(400)  # the trainer goes on; the exported teams do not
+    for key, value in before.items():
+        np.testing.assert_array_equal(value, team.parameters()[key])
+    gm = CompromisedAgentEnv(make_env("simple_spread_v3"), loaded, "agent_0", attack_rate=0.5)
+    check_compromised_env(gm, n_episodes=1)
+
+
+def test_action_probs_are_the_softmax_of_logits():
+    team = tiny().team
+    obs, _ = make_env("simple_spread_v3").reset(seed=0)
+    logits = team._logits(obs)[:, 0, :]
+    for a, (agent, p) in enumerate(team.action_probs(obs).items()):
+        np.testing.assert_allclose(p, th.softmax(logits[a, :5], -1).numpy(), rtol=1e-5)
+        np.testing.assert_allclose(team.act(obs)[agent], p, rtol=1e-5)
+
+
+def test_batched_mlp_equals_separate_mlps():
+    th.manual_seed(0)
+    net = BatchedMLP(3, 4, [5], 2)
+    x = th.randn(3, 7, 4)
+    out = net(x)
+    for i in range(3):
+        h = th.relu(x[i] @ net.weights[0][i] + net.biases[0][i])
+        np.testing.assert_allclose(
+            out[i].detach(), (h @ net.weights[1][i] + net.biases[1][i]).detach(), atol=1e-6
+        )
+    out[0].sum().backward()  # only model 0's parameters get a gradient
+    assert net.weights[0].grad[1:].abs().sum() == 0 and net.weights[0].grad[0].abs().sum() > 0
+
+
+def test_per_agent_gradient_clipping():
+    net = BatchedMLP(2, 3, [4], 1)
+    (net(th.randn(2, 5, 3)) * th.tensor([100.0, 0.01]).view(2, 1, 1)).sum().backward()
+    net.per_model_grad_norm_clip_(0.5)
+    norms = [sum(p.grad[i].pow(2).sum() for p in net.parameters()).sqrt().item() for i in range(2)]
+    assert norms[0] == pytest.approx(0.5, rel=1e-4) and norms[1] < 0.5
+
+
+def test_segments_and_padding():
+    layout = AgentLayout(("speaker", "leader"), (3, 8), (3, 9))
+    masks = layout.segment_masks()
+    logits = th.randn(2, 4, 9)
+    probs = segmented_softmax(logits, masks)
+    np.testing.assert_allclose(probs[0, :, :3].sum(-1), 1.0, rtol=1e-6)
+    assert probs[0, :, 3:].abs().sum() == 0
+    np.testing.assert_allclose(probs[1, :, :5].sum(-1), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(probs[1, :, 5:].sum(-1), 1.0, rtol=1e-6)
+    sample = gumbel_softmax(logits, masks, th.Generator().manual_seed(0))
+    assert sample[0, :, 3:].abs().sum() == 0 and th.all(sample >= 0)
+
+
+def test_bad_hyperparameters():
+    with pytest.raises(ValueError, match=r"unknown MADDPG hyperparameter\(s\) \['lr'\]"):
+        MADDPG("simple_spread_v3", lr=0.1)
+    with pytest.raises(ValueError, match="batch_size must be >= 1"):
+        MADDPG("simple_spread_v3", batch_size=0)
+
+
+def test_train_team_cli_checkpoints_and_resumes(tmp_path, capsys):
+    out = tmp_path / "run"
+    hp = [
+        f"{k}={v}" for k, v in {**TINY, "eval_freq": 100, "eval_episodes": 2, "checkpoint_freq": 100}.items()
+    ]
+    argv = [
+        "train-team",
+        "--algo",
+        "maddpg",
+        "--env",
+        "simple_spread_v3",
+        "--timesteps",
+        "200",
+        "--out",
+        str(out),
+        "--no-tensorboard",
+        "--hp",
+        *hp,
+    ]
+    assert main(argv) == 0
+    assert {"config.yml", "checkpoint.pt", "team.npz", "best_team.npz", "evaluations.jsonl"} <= {
+        p.name for p in out.iterdir()
+    }
+    capsys.readouterr()
+    assert main(argv) == 2 and "already holds a checkpoint" in capsys.readouterr().err  # never overwritten
+    assert main([*argv[:6], "300", "--out", str(out), "--resume", "--no-tensorboard"]) == 0
+    assert MADDPG.load(out / "checkpoint.pt").num_timesteps == 300
+    assert isinstance(Team.load(out / "team.npz"), MADDPGTeam)
