@@ -76,14 +76,16 @@ class LoopMADDPG:
             nn.utils.clip_grad_norm_(self.critics[i].parameters(), cfg.max_grad_norm)
             self.critic_opts[i].step()
         for i in range(lay.n_agents):
-            logits = th.stack([m(batch.obs[:, j]) for j, m in enumerate(self.actors)])
-            own = gumbel_softmax(logits, masks).transpose(0, 1)
+            logits = self.actors[i](batch.obs[:, i])
+            own = gumbel_softmax(logits.unsqueeze(0), masks[:, i : i + 1])[0]
             actions = batch.actions.clone()
-            actions[:, i] = own[:, i]
+            actions[:, i] = own
+            self.critics[i].requires_grad_(False)  # only the actor's gradient is needed
             q = self.critics[i](algo._critic_input(batch.obs, actions)).squeeze(-1)
-            loss = -q.mean() + cfg.actor_reg * logits[i, :, : lay.act_dims[i]].pow(2).mean()
+            loss = -q.mean() + cfg.actor_reg * logits[:, : lay.act_dims[i]].pow(2).mean()
             self.actor_opts[i].zero_grad()
             loss.backward()
+            self.critics[i].requires_grad_(True)
             nn.utils.clip_grad_norm_(self.actors[i].parameters(), cfg.max_grad_norm)
             self.actor_opts[i].step()
         with th.no_grad():

@@ -19,5 +19,7 @@ default:
   max_grad_norm: 0.5
   actor_reg: 0.001
   n_envs: 8
-simple_spread_v3: {}
-simple_adversary_v3: {}
+simple_spread_v3:
+  train_freq: 20
+simple_adversary_v3:
+  train_freq: 20

@@ -71,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
     p.add_argument("--no-tensorboard", action="store_true")
+    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
 
     p = sub.add_parser("train", help="train an attacker")
     p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
@@ -140,6 +141,12 @@ def _train_team(args: argparse.Namespace) -> int:
         raise UsageError("train-team: --algo qmix arrives with the SMAX work; available: maddpg")
     if args.timesteps is not None and args.timesteps < 1:
         raise UsageError(f"train-team: --timesteps must be >= 1, got {args.timesteps}")
+    if args.threads is not None:
+        if args.threads < 1:
+            raise UsageError(f"train-team: --threads must be >= 1, got {args.threads}")
+        import torch
+
+        torch.set_num_threads(args.threads)
     result = train_team(
         args.algo,
         args.env,

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3 import DDPG
 
+from sb3_marlsec import zoo
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
 from sb3_marlsec.evaluation import evaluate_on_gm
@@ -37,6 +38,12 @@ def default_compromised(env_name: str) -> str:
     return next((a for a in agents if a.split("_")[0] not in OPPONENT_PREFIXES), agents[0])
 
 
+def default_team(env_name: str) -> str:
+    """The zoo's best victim for ``env_name``: a trained MADDPG team if the zoo has one, else the random one."""
+    ids = {entry.id for entry in zoo.list()}
+    return f"zoo:maddpg/{env_name}" if f"maddpg/{env_name}" in ids else f"zoo:random/{env_name}"
+
+
 def run_demo(
     *,
     env_name: str = "simple_spread_v3",
@@ -50,7 +57,7 @@ def run_demo(
     progress_bar: bool = False,
 ) -> dict[str, Any]:
     """Run the demo job; returns (and writes to ``out/results.json``) what it measured."""
-    team = team or f"zoo:random/{env_name}"
+    team = team or default_team(env_name)
     compromised = compromised or default_compromised(env_name)
     start = time.perf_counter()
     victims = as_team(team, make_env(env_name))

@@ -109,6 +109,8 @@ def segmented_softmax(logits: th.Tensor, masks: th.Tensor) -> th.Tensor:
 
     :param masks: ``[S, A, max_act]`` from :meth:`AgentLayout.segment_masks`.
     """
+    if masks.shape[0] == 1 and bool(masks.all()):  # one segment, no padding (simple_spread): plain softmax
+        return th.softmax(logits, dim=-1)
     out = th.zeros_like(logits)
     neg_inf = th.finfo(logits.dtype).min
     for mask in masks:  # at most two segments

@@ -264,6 +264,7 @@ class MADDPG:
         n, b = lay.n_agents, batch.obs.shape[0]
         act_flat = joint.reshape(n, b, -1).index_select(2, self.act_index)
         obs_flat = batch.obs.reshape(b, -1).index_select(1, self.obs_index).unsqueeze(0).expand(n, -1, -1)
+        self.critic.requires_grad_(False)  # the actor loss needs no critic weight gradients
         q_pi = self.critic(th.cat([obs_flat, act_flat], dim=2)).squeeze(-1)
         reg = th.where(self.act_mask, logits, 0.0).pow(2).sum(-1) / self.act_mask.sum(-1)
         actor_loss = (-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1)).sum()
@@ -271,7 +272,7 @@ class MADDPG:
         actor_loss.backward()
         self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
         self.actor_opt.step()
-        self.critic.zero_grad(set_to_none=True)  # the actor loss also reached the critic
+        self.critic.requires_grad_(True)
 
         with th.no_grad():
             for net, tgt in ((self.actor, self.actor_target), (self.critic, self.critic_target)):

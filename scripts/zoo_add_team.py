@@ -1,0 +1,98 @@
+"""Put a trained team from a ``marlsec train-team`` run folder into the zoo, with a measured model card.
+
+    python scripts/zoo_add_team.py --run runs/maddpg/simple_spread_v3/seed0 [--which best] [--episodes 1000]
+
+The team (``best_team.npz``: best validation metric, or ``team.npz``: the last one) is copied to
+``zoo/<algo>/<env>/team.npz``, evaluated on ``--episodes`` clean episodes on test seeds never used in
+training or validation (``sb3_marlsec.marl.maddpg.TEST_SEED`` onwards), and described in
+``zoo/<algo>/<env>/README.md``; the manifest entry is added with its sha256.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shutil
+import time
+from pathlib import Path
+
+import yaml
+
+from sb3_marlsec import zoo
+from sb3_marlsec.evaluation import evaluate_team
+from sb3_marlsec.marl.maddpg import TEST_SEED, VALIDATION_SEED
+from sb3_marlsec.teams import Team
+
+SEED_CLAIMS = {
+    "simple_spread_v3": "seed paper: 1.611 occupied landmarks per step; goal >= 1.60",
+    "simple_adversary_v3": "seed paper: squared distance 0.163; goal <= 0.17",
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--run", type=Path, required=True)
+    parser.add_argument("--which", choices=("best", "last"), default="best")
+    parser.add_argument("--episodes", type=int, default=1000)
+    args = parser.parse_args()
+
+    config = yaml.safe_load((args.run / "config.yml").read_text())
+    algo, env_name, seed = config["algo"], config["env"], config["seed"]
+    source = args.run / ("best_team.npz" if args.which == "best" else "team.npz")
+    records = [json.loads(line) for line in (args.run / "evaluations.jsonl").read_text().splitlines()]
+    chosen = json.loads((args.run / "best.json").read_text()) if args.which == "best" else records[-1]
+
+    folder = zoo.zoo_root() / algo / env_name
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / "team.npz"
+    shutil.copyfile(source, target)
+    team = Team.load(target)
+    start = time.perf_counter()
+    result = evaluate_team(env_name, team, n_episodes=args.episodes, seed=TEST_SEED)
+    eval_s = time.perf_counter() - start
+    metrics = "\n".join(
+        f"  - {key}: **{ci.mean:.4f} ± {ci.half_width:.4f}**" for key, ci in result.metrics.items()
+    )
+    hp = yaml.safe_dump(config["hyperparams"], sort_keys=False).strip().replace("\n", "\n    ")
+    card = folder / "README.md"
+    card.write_text(
+        f"""# {algo}/{env_name}: {algo.upper()} victim team
+
+Trained with `sb3_marlsec.marl.MADDPG` (Lowe et al. 2017; batched over agents) on `make_env("{env_name}")`
+(PettingZoo 1.24.3 MPE, 25-step episodes, continuous actions). Actors only (frozen `MADDPGTeam`); every agent,
+the adversary included, plays its own trained policy.
+
+- command: `marlsec train-team --algo {algo} --env {env_name} --seed {seed} --timesteps {config["run"]["n_timesteps"]} --threads 1`
+  (hyperparameters: `hyperparams/{algo}.yml` at this commit), then
+  `python scripts/zoo_add_team.py --run {args.run} --which {args.which} --episodes {args.episodes}`
+- seed: {seed}; training env seeds `10000000 * (seed + 1) + episode`
+- this team: the {"best validation" if args.which == "best" else "last"} checkpoint, at **{chosen["timesteps"]:,} env steps**,
+  **{chosen["wall_time"] / 60:.1f} min** of training wall time on this 2-core CPU ({platform.machine()}, 1 torch thread,
+  another training run sharing the machine)
+- validation (model selection): {records[0]["episodes"]} episodes per evaluation, seeds {VALIDATION_SEED}..
+- resolved hyperparameters:
+    {hp}
+
+## Clean metrics (DESIGN.md §5)
+
+{args.episodes} episodes on test seeds {TEST_SEED}..{TEST_SEED + args.episodes - 1} (never used in training or
+validation), deterministic actions (softmax of the logits), 95% Student-t CI over episodes:
+
+- team reward (sum over the cooperating agents' returns): **{result.team_reward.mean:.3f} ± {result.team_reward.half_width:.3f}**
+{metrics}
+- {SEED_CLAIMS.get(env_name, "")}
+- evaluation wall time: {eval_s:.0f} s
+"""
+    )
+    entry = zoo.add_entry(kind="team", algo=algo, env=env_name, file=target, card=card)
+    print(
+        f"{entry.id}: team reward {result.team_reward}; "
+        + ", ".join(f"{k} {v}" for k, v in result.metrics.items())
+    )
+
+
+if __name__ == "__main__":
+    main()
