@@ -13,6 +13,7 @@ def test_round_trip(tmp_path):
     meta, arrays = ser.load_artifact(path)
     assert meta["x"] == [1, 2] and meta["format"] == "sb3_marlsec"
     np.testing.assert_array_equal(arrays["w"], np.arange(3.0))
+    assert path.stat().st_mode & 0o777 == 0o666 & ~ser._umask()  # not mkstemp's 0600
 
 
 def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
