@@ -126,6 +126,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=100)
     parser.add_argument("--collect", type=int, default=20_000, help="env steps for the collection rate")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--batch-sizes", type=lambda s: [int(x) for x in s.split(",")], default=[1024, 256])
     parser.add_argument("--run", type=Path, help="a train-team run folder, for the time to the goal")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -135,19 +136,22 @@ def main() -> None:
     algo.learn(args.collect)
     steps_per_s = algo.num_timesteps / (time.perf_counter() - start)
     rng = np.random.default_rng(0)
-    batch = algo.buffer.sample(algo.config.batch_size, rng)
     loop = LoopMADDPG(algo)
-    batched_ups, loop_ups = [], []
-    for _ in range(3):  # interleaved rounds
-        batched_ups.append(rate(lambda: algo.train_step(batch), args.updates))
-        loop_ups.append(rate(lambda: loop.train_step(batch), args.updates))
-    b, lp = float(np.median(batched_ups)), float(np.median(loop_ups))
     print(
-        f"env {args.env}, {algo.layout.n_agents} agents, batch {algo.config.batch_size}, "
-        f"net {list(algo.config.net_arch)}, torch threads {args.threads}"
+    arch = list(algo.config.net_arch)
+    print(f"env {args.env}, {algo.layout.n_agents} agents, net {arch}, torch threads {args.threads}")
     )
     print(f"collection ({algo.config.n_envs} envs in lockstep): {steps_per_s:,.0f} env steps/s")
-    print(f"updates/s: batched {b:.1f}, per-agent loop {lp:.1f}; batched speed-up {b / lp:.2f}x (goal >= 2x)")
+    for batch_size in args.batch_sizes:
+        batch = algo.buffer.sample(batch_size, rng)
+        batched_ups, loop_ups = [], []
+        for _ in range(3):  # interleaved rounds
+            batched_ups.append(rate(lambda batch=batch: algo.train_step(batch), args.updates))
+            loop_ups.append(rate(lambda batch=batch: loop.train_step(batch), args.updates))
+        b, lp = float(np.median(batched_ups)), float(np.median(loop_ups))
+        print(
+            f"batch {batch_size:5d}: updates/s batched {b:.1f}, per-agent loop {lp:.1f}; speed-up {b / lp:.2f}x"
+        )
     if args.run is not None:
         print(time_to_goal(args.run, args.env))
 
