@@ -137,10 +137,8 @@ def main() -> None:
     steps_per_s = algo.num_timesteps / (time.perf_counter() - start)
     rng = np.random.default_rng(0)
     loop = LoopMADDPG(algo)
-    print(
     arch = list(algo.config.net_arch)
     print(f"env {args.env}, {algo.layout.n_agents} agents, net {arch}, torch threads {args.threads}")
-    )
     print(f"collection ({algo.config.n_envs} envs in lockstep): {steps_per_s:,.0f} env steps/s")
     for batch_size in args.batch_sizes:
         batch = algo.buffer.sample(batch_size, rng)
