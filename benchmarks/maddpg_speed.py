@@ -148,7 +148,7 @@ def main() -> None:
             loop_ups.append(rate(lambda batch=batch: loop.train_step(batch), args.updates))
         b, lp = float(np.median(batched_ups)), float(np.median(loop_ups))
         print(
-            f"batch {batch_size:5d}: updates/s batched {b:.1f}, per-agent loop {lp:.1f}; speed-up {b / lp:.2f}x"
+            f"batch {batch_size:5d}: updates/s batched {b:.1f}, per-agent loop {lp:.1f}; x{b / lp:.2f}"
         )
     if args.run is not None:
         print(time_to_goal(args.run, args.env))

@@ -39,7 +39,7 @@ def default_compromised(env_name: str) -> str:
 
 
 def default_team(env_name: str) -> str:
-    """The zoo's best victim for ``env_name``: a trained MADDPG team if the zoo has one, else the random one."""
+    """The zoo's best victim for ``env_name``: its MADDPG team if it has one, else the random one."""
     ids = {entry.id for entry in zoo.list()}
     return f"zoo:maddpg/{env_name}" if f"maddpg/{env_name}" in ids else f"zoo:random/{env_name}"
 
