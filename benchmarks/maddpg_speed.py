@@ -147,9 +147,7 @@ def main() -> None:
             batched_ups.append(rate(lambda batch=batch: algo.train_step(batch), args.updates))
             loop_ups.append(rate(lambda batch=batch: loop.train_step(batch), args.updates))
         b, lp = float(np.median(batched_ups)), float(np.median(loop_ups))
-        print(
-            f"batch {batch_size:5d}: updates/s batched {b:.1f}, per-agent loop {lp:.1f}; x{b / lp:.2f}"
-        )
+        print(f"batch {batch_size:5d}: updates/s batched {b:.1f}, per-agent loop {lp:.1f}; x{b / lp:.2f}")
     if args.run is not None:
         print(time_to_goal(args.run, args.env))
 

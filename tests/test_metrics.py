@@ -48,7 +48,9 @@ def test_evaluate_team_is_reproducible_and_summarises():
 def test_staying_still_covers_fewer_landmarks_than_the_oracle_would():
     env = make_env("simple_spread_v3")
     still = np.array([1, 0, 0, 0, 0], dtype=np.float32)
-    team = CallableTeam(lambda obs: dict.fromkeys(obs, still),
-                        action_spaces={a: env.action_space(a) for a in env.possible_agents})
+    team = CallableTeam(
+        lambda obs: dict.fromkeys(obs, still),
+        action_spaces={a: env.action_space(a) for a in env.possible_agents},
+    )
     result = evaluate_team("simple_spread_v3", team, n_episodes=20, seed=0)
     assert 0.0 <= result.metrics["occupied_landmarks"].mean < 0.5
