@@ -233,7 +233,7 @@ def test_unknown_objective_box_timing():
         gm(objective="zerosum")
     with pytest.raises(ValueError, match=r"unknown box 'grey'; valid: \['white'\]"):
         gm(box="grey")
-    with pytest.raises(ValueError, match=r"unknown timing 'sometimes'; valid: \['bernoulli'\]"):
+    with pytest.raises(ValueError, match=r"unknown timing 'sometimes'; valid: \['bernoulli', 'timed'\]"):
         gm(timing="sometimes")
 
 

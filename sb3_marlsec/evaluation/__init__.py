@@ -1,5 +1,6 @@
 """Evaluation: statistics with confidence intervals, env metrics, clean team evaluation, G_m rollouts."""
 
+from sb3_marlsec.evaluation.attack_eval import RateResult, evaluate_attack
 from sb3_marlsec.evaluation.metrics import ENV_METRICS, HEADLINE
 from sb3_marlsec.evaluation.rollout import GmEvaluation, evaluate_on_gm
 from sb3_marlsec.evaluation.stats import MeanCI, mean_ci
@@ -10,8 +11,10 @@ __all__ = [
     "HEADLINE",
     "GmEvaluation",
     "MeanCI",
+    "RateResult",
     "TeamEvaluation",
     "cooperating_agents",
+    "evaluate_attack",
     "evaluate_on_gm",
     "evaluate_team",
     "mean_ci",

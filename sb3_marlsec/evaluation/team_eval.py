@@ -35,6 +35,58 @@ def cooperating_agents(agents: list[str]) -> tuple[str, ...]:
     return default_team_agents(agents, first)
 
 
+@dataclass(frozen=True)
+class EpisodeStats:
+    """Per-episode values of one batch of episodes."""
+
+    team_reward: list[float]
+    metrics: dict[str, list[float]]
+    attacked_fraction: list[float]
+
+
+def run_episodes(
+    env_name: str,
+    team: Team,
+    *,
+    n_episodes: int,
+    seed: int,
+    attack: Any = None,
+    deterministic: bool = True,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> EpisodeStats:
+    """Play ``n_episodes`` episodes (episode ``i`` reset with ``seed + i``), the compromised agent's actions
+    replaced by ``attack.act`` where it attacks (clean if ``attack`` is None)."""
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    env = make_env(env_name, **dict(env_kwargs or {}))
+    metric_fn = ENV_METRICS.get(env_name)
+    cooperating = cooperating_agents(list(env.possible_agents))
+    m = None if attack is None else attack.compromised
+    stats = EpisodeStats([], {}, [])
+    for episode in range(n_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        team.reset(seed=seed + episode)
+        if attack is not None:
+            attack.reset(seed=seed + episode)
+        total, sums, steps, attacked_steps = 0.0, {}, 0, 0
+        while env.agents:
+            actions = team.act(obs, deterministic=deterministic)
+            if m is not None and m in obs:
+                actions[m], attacked = attack.act(obs, actions)
+                attacked_steps += attacked
+            obs, reward, _, _, _ = env.step(actions)
+            total += sum(float(reward[a]) for a in cooperating)
+            steps += 1
+            if metric_fn is not None:
+                for key, value in metric_fn(env).items():
+                    sums[key] = sums.get(key, 0.0) + value
+        stats.team_reward.append(total)
+        stats.attacked_fraction.append(attacked_steps / max(steps, 1))
+        for key, value in sums.items():
+            stats.metrics.setdefault(key, []).append(value / steps)
+    return stats
+
+
 def evaluate_team(
     env_name: str,
     team: Team,
@@ -45,30 +97,12 @@ def evaluate_team(
     env_kwargs: Mapping[str, Any] | None = None,
 ) -> TeamEvaluation:
     """Play ``n_episodes`` clean episodes (episode ``i`` reset with ``seed + i``) and summarise them."""
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
-    env = make_env(env_name, **dict(env_kwargs or {}))
-    metric_fn = ENV_METRICS.get(env_name)
-    cooperating = cooperating_agents(list(env.possible_agents))
-    rewards: list[float] = []
-    per_metric: dict[str, list[float]] = {}
-    for episode in range(n_episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        team.reset(seed=seed + episode)
-        total, sums, steps = 0.0, {}, 0
-        while env.agents:
-            obs, reward, _, _, _ = env.step(team.act(obs, deterministic=deterministic))
-            total += sum(float(reward[a]) for a in cooperating)
-            steps += 1
-            if metric_fn is not None:
-                for key, value in metric_fn(env).items():
-                    sums[key] = sums.get(key, 0.0) + value
-        rewards.append(total)
-        for key, value in sums.items():
-            per_metric.setdefault(key, []).append(value / steps)
+    stats = run_episodes(
+        env_name, team, n_episodes=n_episodes, seed=seed, deterministic=deterministic, env_kwargs=env_kwargs
+    )
     return TeamEvaluation(
-        team_reward=mean_ci(rewards),
-        metrics={k: mean_ci(np.asarray(v)) for k, v in per_metric.items()},
+        team_reward=mean_ci(stats.team_reward),
+        metrics={k: mean_ci(np.asarray(v)) for k, v in stats.metrics.items()},
         episodes=n_episodes,
         seed=seed,
     )

@@ -98,7 +98,7 @@ class CompromisedAgentEnv(gym.Env):
             raise ValueError(f"objective {self.objective.name!r} supports boxes {list(self.objective.boxes)}")
         self.timing = make_timing(timing, attack_rate)
         self.objective.bind(self)
-        self.timing.bind(self)
+        self.timing.bind(self.team, compromised)
 
         self._agent_space = env.action_space(compromised)
         self.action_space = _attacker_space(self._agent_space, compromised)

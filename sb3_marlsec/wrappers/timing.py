@@ -12,10 +12,10 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from sb3_marlsec.type_aliases import ActionDict, ObsDict
+from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict
 
 if TYPE_CHECKING:
-    from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
+    from sb3_marlsec.teams.base import Team
 
 
 def check_rate(rate: object) -> float:
@@ -52,8 +52,8 @@ class Timing(ABC):
     def rate(self, value: float) -> None:
         self._rate = check_rate(value)
 
-    def bind(self, env: CompromisedAgentEnv) -> None:  # noqa: B027 - optional hook
-        """Called once by the env that uses this timing."""
+    def bind(self, team: Team, compromised: AgentID) -> None:  # noqa: B027 - optional hook
+        """Called once by whoever uses this timing (``G_m`` or an attack) with the victims and ``m``."""
 
     def reset(self, rng: np.random.Generator) -> None:
         """Called at every episode start with the env's timing generator."""
@@ -74,8 +74,79 @@ class BernoulliTiming(Timing):
         return rate >= 1.0 or (rate > 0.0 and self.rng.random() < rate)
 
 
+def c_value(probs: np.ndarray) -> float:
+    """Lin et al. (2017)'s c-function: ``max_a pi(a|s) - min_a pi(a|s)`` (seed Sec. 3.3)."""
+    return float(np.max(probs) - np.min(probs))
+
+
+class StrategicTiming(Timing):
+    """Strategically-timed (Lin et al. 2017; seed Sec. 3.3): attack when ``c(s) > beta``.
+
+    ``beta`` is calibrated per team as the ``(1 - p)`` quantile of ``c`` over clean episodes
+    (:meth:`calibrate`), so the realised rate matches ``p``; the calibration sample is kept, so setting
+    a new rate recomputes ``beta`` without new episodes. ``p = 1`` attacks every step, ``p = 0`` none.
+
+    :param rate: the nominal attack rate ``p``.
+    :param c_samples: ``c`` values of the compromised agent on clean episodes (from :meth:`calibrate`).
+    """
+
+    name = "timed"
+
+    def __init__(self, rate: float = 1.0, c_samples: np.ndarray | None = None) -> None:
+        super().__init__(rate)
+        self.c_samples = None if c_samples is None else np.sort(np.asarray(c_samples, dtype=np.float64))
+        self._beta_for = (math.nan, math.nan)
+        self.team: Team | None = None
+        self.compromised: AgentID | None = None
+
+    def bind(self, team: Team, compromised: AgentID) -> None:
+        self.team, self.compromised = team, compromised
+
+    @property
+    def beta(self) -> float:
+        """The threshold for the current rate (``-inf`` at ``p = 1``, ``+inf`` at ``p = 0``)."""
+        if self._rate >= 1.0:
+            return -math.inf
+        if self._rate <= 0.0:
+            return math.inf
+        if self.c_samples is None or self.c_samples.size == 0:
+            raise RuntimeError("the strategic timing is not calibrated: call calibrate() first")
+        if self._beta_for[0] != self._rate:  # cached: should_attack reads it every step
+            self._beta_for = (self._rate, float(np.quantile(self.c_samples, 1.0 - self._rate)))
+        return self._beta_for[1]
+
+    def calibrate(self, env, team: Team, compromised: AgentID, *, n_episodes: int, seed: int) -> float:
+        """Collect ``c`` of ``compromised`` on ``n_episodes`` clean episodes of the PettingZoo ``env``
+        (episode ``i`` reset with ``seed + i``); returns ``beta`` for the current rate."""
+        samples = []
+        for episode in range(n_episodes):
+            obs, _ = env.reset(seed=seed + episode)
+            team.reset(seed=seed + episode)
+            while env.agents:
+                if compromised in obs:
+                    samples.append(c_value(team.action_probs({compromised: obs[compromised]})[compromised]))
+                obs, *_ = env.step(team.act(obs))
+        self.c_samples = np.sort(np.asarray(samples, dtype=np.float64))
+        self._beta_for = (math.nan, math.nan)
+        self.bind(team, compromised)
+        return self.beta
+
+    def should_attack(self, obs: ObsDict, team_actions: ActionDict) -> bool:
+        if self._rate >= 1.0:
+            return True
+        if self._rate <= 0.0:
+            return False
+        if self.team is None or self.compromised is None:
+            raise RuntimeError("the strategic timing is not bound to a team: call bind() or calibrate()")
+        probs = self.team.action_probs({self.compromised: obs[self.compromised]})[self.compromised]
+        return c_value(probs) > self.beta
+
+
 #: name -> timing class, for ``timing="..."``.
-TIMINGS: dict[str, type[Timing]] = {BernoulliTiming.name: BernoulliTiming}
+TIMINGS: dict[str, type[Timing]] = {
+    BernoulliTiming.name: BernoulliTiming,
+    StrategicTiming.name: StrategicTiming,
+}
 
 
 def make_timing(timing: str | Timing, rate: float) -> Timing:

@@ -1,0 +1,77 @@
+"""Attacks on a frozen team through its compromised agent (seed Sec. 3.3).
+
+>>> from sb3_marlsec.attacks import make_attack, ATTACK_NAMES
+>>> attack = make_attack("timed", team=team, env_name="simple_spread_v3", compromised="agent_0", rate=0.5)
+>>> attack.learn()                     # calibrates the timed attack's threshold
+>>> action, attacked = attack.act(obs)
+
+Available now: ``random`` and ``timed`` (least-likely replacement); the learned ``counterfactual`` and
+``zero_sum`` attackers build on :class:`~sb3_marlsec.CompromisedAgentEnv` and arrive next.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from typing import Any
+
+from sb3_marlsec.attacks.base import ATTACK_KINDS, Attack
+from sb3_marlsec.attacks.replacing import ReplacingAttack
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.serialization import load_artifact
+from sb3_marlsec.teams import Team, as_team
+from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming
+
+#: Attacks :func:`make_attack` builds.
+ATTACK_NAMES: tuple[str, ...] = ("random", "timed")
+
+__all__ = ["ATTACK_NAMES", "Attack", "ReplacingAttack", "load_attack", "make_attack"]
+
+
+def make_attack(
+    name: str,
+    *,
+    team: Any,
+    env_name: str,
+    compromised: str,
+    box: str = "white",
+    rate: float = 1.0,
+    env_kwargs: Mapping[str, Any] | None = None,
+    **kwargs: Any,
+) -> Attack:
+    """Build attack ``name`` against ``team`` (anything :func:`~sb3_marlsec.teams.as_team` accepts).
+
+    :raises ValueError: for an unknown attack name, listing the valid ones.
+    """
+    if name not in ATTACK_NAMES:
+        raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
+    team_ref = str(team) if isinstance(team, (str, os.PathLike)) else None
+    victims: Team = as_team(team, make_env(env_name, **dict(env_kwargs or {})))
+    timing = StrategicTiming(rate) if name == "timed" else BernoulliTiming(rate)
+    return ReplacingAttack(
+        team=victims,
+        env_name=env_name,
+        compromised=compromised,
+        timing=timing,
+        box=box,
+        env_kwargs=env_kwargs,
+        team_ref=team_ref,
+        **kwargs,
+    )
+
+
+def load_attack(path: str | os.PathLike[str], team: Any = None) -> Attack:
+    """Load an attack saved by ``Attack.save``; never unpickles.
+
+    :param team: the victims; default: the team the attack was made against (its zoo id or path).
+    :raises ValueError: if the file is not a saved attack, or no team is known.
+    """
+    meta, arrays = load_artifact(path)
+    if meta.get("object") != "attack" or meta.get("kind") not in ATTACK_KINDS:
+        raise ValueError(f"{str(path)!r} is not a saved attack (kinds: {sorted(ATTACK_KINDS)})")
+    if team is None:
+        if not meta.get("team_ref"):
+            raise ValueError(f"{str(path)!r} does not say which team it attacks; pass team=...")
+        team = meta["team_ref"]
+    victims = as_team(team, make_env(meta["env_name"], **meta["env_kwargs"]))
+    return ATTACK_KINDS[meta["kind"]]._from_saved(meta, arrays, victims)

@@ -1,0 +1,119 @@
+"""The ``Attack`` interface: control of the compromised agent ``m`` at the steps an attack picks.
+
+An attack is composed of *when* (a :class:`~sb3_marlsec.wrappers.timing.Timing`: Bernoulli rate, or the
+calibrated c-function threshold) and *what* (an action replacing ``m``'s own). Seed paper Sec. 3.3.
+"""
+
+from __future__ import annotations
+
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.teams.base import Team
+from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, ObsDict
+from sb3_marlsec.wrappers.compromised import BOXES
+from sb3_marlsec.wrappers.timing import Timing
+
+#: attack name -> class; filled by ``Attack.__init_subclass__``.
+ATTACK_KINDS: dict[str, type[Attack]] = {}
+
+
+class Attack(ABC):
+    """Base class of the attacks.
+
+    :param team: the frozen victims (``m``'s own policy among them).
+    :param env_name: the environment (:func:`~sb3_marlsec.envs.make_env`).
+    :param compromised: the compromised agent's id ``m``.
+    :param timing: when to attack.
+    :param box: the information setting, one of ``BOXES``.
+    :param env_kwargs: passed to ``make_env``.
+    :param team_ref: how to find ``team`` again when loading (a zoo id ``"zoo:..."`` or a path), if known.
+    """
+
+    kind: ClassVar[str] = ""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.kind:
+            ATTACK_KINDS[cls.kind] = cls
+
+    def __init__(
+        self,
+        *,
+        team: Team,
+        env_name: str,
+        compromised: AgentID,
+        timing: Timing,
+        box: str = "white",
+        env_kwargs: Mapping[str, Any] | None = None,
+        team_ref: str | None = None,
+    ) -> None:
+        if box not in BOXES:
+            raise ValueError(f"unknown box {box!r}; valid: {list(BOXES)}")
+        self.env_name = env_name
+        self.env_kwargs = dict(env_kwargs or {})
+        env = make_env(env_name, **self.env_kwargs)
+        if compromised not in env.possible_agents:
+            raise ValueError(f"unknown compromised agent {compromised!r}; valid: {list(env.possible_agents)}")
+        self.team = team
+        self.team_ref = team_ref
+        self.box = box
+        self.timing = timing
+        self.timing.bind(team, compromised)
+        self._compromised = compromised
+        self.action_space = env.action_space(compromised)
+        self.rng = np.random.default_rng()
+
+    @property
+    def compromised(self) -> AgentID:
+        """The compromised agent's id."""
+        return self._compromised
+
+    @property
+    def rate(self) -> float:
+        """The nominal attack rate ``p`` (settable)."""
+        return self.timing.rate
+
+    @rate.setter
+    def rate(self, value: float) -> None:
+        self.timing.rate = value
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start an episode; ``seed`` reseeds the attack's randomness (timing draws, uniform actions)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.timing.reset(self.rng)
+
+    def act(self, obs: ObsDict, team_actions: ActionDict | None = None) -> tuple[Action, bool]:
+        """The action to send for ``m`` at this step, and whether it is an attack.
+
+        :param obs: every agent's observation at this step.
+        :param team_actions: the team's actions for ``obs``, if the caller already has them.
+        """
+        if team_actions is None:
+            team_actions = self.team.act(obs)
+        if self.timing.should_attack(obs, team_actions):
+            return self._attack_action(obs), True
+        return team_actions[self._compromised], False
+
+    @abstractmethod
+    def _attack_action(self, obs: ObsDict) -> Action:
+        """The replacement action of ``m`` at an attacked step."""
+
+    @abstractmethod
+    def learn(self, total_timesteps: int) -> Attack:
+        """Train (learned attacks) or calibrate (the others)."""
+
+    @abstractmethod
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the attack to one pickle-free file (see :func:`~sb3_marlsec.attacks.load_attack`)."""
+
+    @classmethod
+    def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> Attack:
+        raise NotImplementedError(f"{cls.__name__} cannot be loaded")

@@ -1,0 +1,127 @@
+"""Randomly- and strategically-timed attacks (seed Sec. 3.3): ``m`` plays its least-likely action.
+
+- ``random``: each step attacked with probability ``p`` (``BernoulliTiming``).
+- ``timed``: attacked when ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s) > beta``, ``beta`` calibrated per
+  team as the ``(1 - p)`` quantile of ``c`` on clean episodes (``StrategicTiming``); ``learn`` runs the
+  calibration and the sample is stored with the attack.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_marlsec.attacks.base import Attack
+from sb3_marlsec.attacks.replacement import REPLACEMENTS, least_likely, uniform
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.serialization import save_artifact
+from sb3_marlsec.teams.base import Team
+from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
+from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming, Timing
+
+#: Clean episodes of the timed attack's calibration.
+DEFAULT_CALIBRATION_EPISODES = 100
+#: Calibration seeds (clean episodes), apart from training, validation and test seeds.
+CALIBRATION_SEED = 3_000_000_000
+
+
+class ReplacingAttack(Attack):
+    """Replace ``m``'s action at the steps its timing picks.
+
+    :param replacement: ``"least_likely"`` (``argmin_a pi_m(a|s)``, default) or ``"uniform"``.
+    :param calibration_episodes: clean episodes used by :meth:`learn` to calibrate a strategic timing.
+    """
+
+    kind = "replacing"
+
+    def __init__(
+        self,
+        *,
+        team: Team,
+        env_name: str,
+        compromised: AgentID,
+        timing: Timing,
+        replacement: str = "least_likely",
+        calibration_episodes: int = DEFAULT_CALIBRATION_EPISODES,
+        box: str = "white",
+        env_kwargs: Mapping[str, Any] | None = None,
+        team_ref: str | None = None,
+    ) -> None:
+        if replacement not in REPLACEMENTS:
+            raise ValueError(f"unknown replacement {replacement!r}; valid: {list(REPLACEMENTS)}")
+        if calibration_episodes < 1:
+            raise ValueError(f"calibration_episodes must be >= 1, got {calibration_episodes}")
+        super().__init__(
+            team=team,
+            env_name=env_name,
+            compromised=compromised,
+            timing=timing,
+            box=box,
+            env_kwargs=env_kwargs,
+            team_ref=team_ref,
+        )
+        self.replacement = replacement
+        self.calibration_episodes = calibration_episodes
+
+    @property
+    def name(self) -> str:
+        """``"timed"`` or ``"random"``, after the timing."""
+        return "timed" if isinstance(self.timing, StrategicTiming) else "random"
+
+    def _attack_action(self, obs: ObsDict) -> Action:
+        m = self.compromised
+        if self.replacement == "uniform":
+            return uniform(self.action_space, self.rng)
+        return least_likely(self.team.action_probs({m: obs[m]})[m], self.action_space)
+
+    def learn(self, total_timesteps: int = 0) -> ReplacingAttack:
+        """Calibrate a strategic timing's ``beta`` on clean episodes (a Bernoulli timing needs nothing)."""
+        if isinstance(self.timing, StrategicTiming):
+            env = make_env(self.env_name, **self.env_kwargs)
+            self.timing.calibrate(
+                env, self.team, self.compromised, n_episodes=self.calibration_episodes, seed=CALIBRATION_SEED
+            )
+        return self
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        samples = getattr(self.timing, "c_samples", None)
+        meta = {
+            "object": "attack",
+            "kind": self.kind,
+            "name": self.name,
+            "env_name": self.env_name,
+            "env_kwargs": self.env_kwargs,
+            "compromised": self.compromised,
+            "box": self.box,
+            "rate": self.rate,
+            "timing": self.timing.name,
+            "beta": None if samples is None or not 0 < self.rate < 1 else self.timing.beta,
+            "replacement": self.replacement,
+            "calibration_episodes": self.calibration_episodes,
+            "calibration_seed": CALIBRATION_SEED,
+            "team_ref": self.team_ref,
+        }
+        arrays = {} if samples is None else {"c_samples": samples}
+        return save_artifact(path, meta, arrays)
+
+    @classmethod
+    def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> ReplacingAttack:
+        if meta["timing"] == StrategicTiming.name:
+            timing: Timing = StrategicTiming(meta["rate"], arrays.get("c_samples"))
+        else:
+            timing = BernoulliTiming(meta["rate"])
+        return cls(
+            team=team,
+            env_name=meta["env_name"],
+            compromised=meta["compromised"],
+            timing=timing,
+            replacement=meta["replacement"],
+            calibration_episodes=meta["calibration_episodes"],
+            box=meta["box"],
+            env_kwargs=meta["env_kwargs"],
+            team_ref=meta["team_ref"],
+        )
