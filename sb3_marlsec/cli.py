@@ -21,7 +21,6 @@ ATTACK_CHOICES = ("random", "timed", "counterfactual", "zero_sum")
 TEAM_ALGOS = ("maddpg", "qmix")
 NOT_YET = {
     "train": "the attack trainers",
-    "evaluate": "attack evaluation",
     "report": "the Table-2 report",
     "enjoy": "episode replays",
 }
@@ -86,7 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--box", choices=("white", "black"), default="white")
     p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
     p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--json", metavar="F")
+    p.add_argument("--seed", type=int, default=4_000_000_000, help="first evaluation episode's seed")
+    p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
+    p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
+    p.add_argument("--json", metavar="F", help="also write the results as JSON")
 
     sub.add_parser("report", help="write the Table-2-style markdown and plot")
 
@@ -165,6 +167,57 @@ def _train_team(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from sb3_marlsec.attacks import ATTACK_NAMES, make_attack
+    from sb3_marlsec.demo import default_compromised, default_team
+    from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
+    from sb3_marlsec.serialization import atomic_write_bytes
+
+    names = list(ATTACK_NAMES) if args.attack == "all" else [args.attack]
+    missing = [n for n in names if n not in ATTACK_NAMES]
+    if missing or args.box != "white":
+        raise UsageError(f"evaluate: available now: --attack {'|'.join(ATTACK_NAMES)} --box white")
+    if args.episodes < 1:
+        raise UsageError(f"evaluate: --episodes must be >= 1, got {args.episodes}")
+    team = args.team or default_team(args.env)
+    compromised = args.compromised or default_compromised(args.env)
+    metric = HEADLINE.get(args.env, ("", True))[0]
+    print(
+        f"{args.env}: team {team}, compromised {compromised}, {args.episodes} episodes per cell "
+        f"(seeds {args.seed}..), 95% CI"
+    )
+    print(f"{'attack':<8} {'rate':>5} {'realised':>8} {'team reward':>18} {metric:>24} {'drop':>7}")
+    results = {}
+    for name in names:
+        attack = make_attack(
+            name, team=team, env_name=args.env, compromised=compromised, box=args.box
+        ).learn()
+        rows = evaluate_attack(
+            args.env, attack.team, attack, rates=args.rates, n_episodes=args.episodes, seed=args.seed
+        )
+        results[name] = [asdict(r) for r in rows]
+        for r in rows:
+            m = r.metrics.get(metric)
+            cell = f"{m.mean:.3f} ± {m.half_width:.3f}" if m is not None else "-"
+            drop = "-" if r.drop is None else f"{100 * r.drop:.1f}%"
+            print(
+                f"{name:<8} {r.rate:>5.2f} {r.realised_rate.mean:>8.3f} "
+                f"{r.team_reward.mean:>9.2f} ± {r.team_reward.half_width:<6.2f} {cell:>24} {drop:>7}"
+            )
+    if args.json:
+        payload = {
+            "env": args.env,
+            "team": team,
+            "compromised": compromised,
+            "box": args.box,
+            "attacks": results,
+        }
+        atomic_write_bytes(args.json, (json.dumps(payload, indent=2, default=float) + "\n").encode())
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from sb3_marlsec.demo import format_results, run_demo
 
@@ -198,6 +251,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _demo(args)
         if args.command == "train-team":
             return _train_team(args)
+        if args.command == "evaluate":
+            return _evaluate(args)
         print(
             f"marlsec {args.command}: {NOT_YET[args.command]} are not in sb3_marlsec {__version__} yet",
             file=sys.stderr,

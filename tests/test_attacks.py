@@ -10,10 +10,12 @@ from sb3_marlsec.attacks import ATTACK_NAMES, load_attack, make_attack
 from sb3_marlsec.attacks.replacement import least_likely, uniform
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_attack, evaluate_team
+from sb3_marlsec.teams import CallableTeam
 from sb3_marlsec.testing import check_compromised_env
 from sb3_marlsec.wrappers.timing import StrategicTiming, c_value
 
 ENV = "simple_spread_v3"
+FAST = {"calibration_episodes": 20, "table_episodes": 5}  # tiny calibration for unit tests
 
 
 @pytest.fixture
@@ -30,12 +32,28 @@ def test_least_likely_action():
     assert c_value(np.array([0.1, 0.6, 0.3])) == pytest.approx(0.5)
 
 
-@pytest.mark.parametrize("name", ATTACK_NAMES)
-def test_realised_rate_matches_nominal(name, team):
-    attack = make_attack(
-        name, team=team, env_name=ENV, compromised="agent_0", rate=0.5, calibration_episodes=40
+def jittery_team():
+    """A team whose policy changes quickly from step to step (so c(s) does too), for rate statistics."""
+    env = make_env(ENV)
+    weights = np.random.default_rng(0).normal(size=(5, 18))
+
+    def probs(o):
+        z = weights @ np.sin(50.0 * o)
+        e = np.exp(z - z.max())
+        return (e / e.sum()).astype(np.float32)
+
+    return CallableTeam(
+        dict.fromkeys(env.possible_agents, probs),
+        action_spaces={a: env.action_space(a) for a in env.possible_agents},
+        probs=dict.fromkeys(env.possible_agents, lambda o: probs(o).astype(np.float64)),
     )
-    attack.learn()
+
+
+@pytest.mark.parametrize("name", ATTACK_NAMES)
+def test_realised_rate_matches_nominal(name):
+    team = jittery_team()
+    kwargs = {"calibration_episodes": 20, "table_episodes": 15}
+    attack = make_attack(name, team=team, env_name=ENV, compromised="agent_0", rate=0.5, **kwargs).learn()
     rows = evaluate_attack(ENV, team, attack, rates=[0.0, 0.25, 0.5, 0.75, 1.0], n_episodes=40, seed=123)
     for row in rows:
         assert abs(row.realised_rate.mean - row.rate) <= 0.05, (row.rate, row.realised_rate)
@@ -44,7 +62,7 @@ def test_realised_rate_matches_nominal(name, team):
 
 def test_attack_hurts_and_victims_stay_frozen(team):
     before = team.parameters()
-    attack = make_attack("timed", team=team, env_name=ENV, compromised="agent_1", rate=1.0).learn()
+    attack = make_attack("timed", team=team, env_name=ENV, compromised="agent_1", rate=1.0, **FAST).learn()
     clean = evaluate_team(ENV, team, n_episodes=20, seed=5)
     rows = evaluate_attack(ENV, team, attack, rates=[0.0, 1.0], n_episodes=20, seed=5)
     assert rows[0].team_reward.mean == pytest.approx(clean.team_reward.mean)  # rate 0 is the clean team
@@ -65,23 +83,33 @@ def test_attacked_action_is_the_least_likely_one(team):
     np.testing.assert_array_equal(action, team.act(obs)["agent_2"])
 
 
-def test_timed_threshold_is_a_calibrated_quantile(team):
+def test_timed_threshold_is_calibrated(team):
     attack = make_attack(
-        "timed", team=team, env_name=ENV, compromised="agent_0", rate=0.25, calibration_episodes=10
+        "timed",
+        team=team,
+        env_name=ENV,
+        compromised="agent_0",
+        rate=0.25,
+        calibration_episodes=10,
+        table_episodes=4,
     )
     with pytest.raises(RuntimeError, match="not calibrated"):
         _ = attack.timing.beta
-    attack.learn()
+    attack.timing.calibrate(make_env(ENV), team, "agent_0", n_episodes=10, seed=0)
     samples = attack.timing.c_samples
     assert samples.size == 10 * 25
-    assert attack.timing.beta == pytest.approx(np.quantile(samples, 0.75))
+    assert attack.timing.beta == pytest.approx(np.quantile(samples, 0.75))  # clean quantile before the table
+    attack.learn()
+    betas, realised = attack.timing.rate_table
+    assert np.all(np.diff(betas) > 0) and np.all(np.diff(realised) <= 0)
     attack.rate = 0.5
-    assert attack.timing.beta == pytest.approx(np.quantile(samples, 0.5))
+    assert attack.timing.beta == pytest.approx(np.interp(0.5, realised[::-1], betas[::-1]))
 
 
 def test_save_load_round_trip(team, tmp_path):
     team_file = team.save(tmp_path / "team.npz")
-    attack = make_attack("timed", team=str(team_file), env_name=ENV, compromised="agent_0", rate=0.5).learn()
+    attack = make_attack("timed", team=str(team_file), env_name=ENV, compromised="agent_0", rate=0.5, **FAST)
+    attack.learn()
     path = attack.save(tmp_path / "timed.npz")
     loaded = load_attack(path)  # finds its team through the saved reference
     assert loaded.name == "timed" and loaded.rate == 0.5 and loaded.timing.beta == attack.timing.beta

@@ -25,8 +25,12 @@ from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming, Timing
 
 #: Clean episodes of the timed attack's calibration.
 DEFAULT_CALIBRATION_EPISODES = 100
-#: Calibration seeds (clean episodes), apart from training, validation and test seeds.
+#: Calibration seeds (clean episodes, then the rate table), apart from training, validation and test seeds.
 CALIBRATION_SEED = 3_000_000_000
+#: Thresholds (quantiles of the clean ``c`` sample) whose realised rate under attack is measured.
+RATE_TABLE_POINTS = 41
+#: Attacked episodes per threshold of the rate table.
+DEFAULT_TABLE_EPISODES = 20
 
 
 class ReplacingAttack(Attack):
@@ -47,14 +51,17 @@ class ReplacingAttack(Attack):
         timing: Timing,
         replacement: str = "least_likely",
         calibration_episodes: int = DEFAULT_CALIBRATION_EPISODES,
+        table_episodes: int = DEFAULT_TABLE_EPISODES,
         box: str = "white",
         env_kwargs: Mapping[str, Any] | None = None,
         team_ref: str | None = None,
     ) -> None:
         if replacement not in REPLACEMENTS:
             raise ValueError(f"unknown replacement {replacement!r}; valid: {list(REPLACEMENTS)}")
-        if calibration_episodes < 1:
-            raise ValueError(f"calibration_episodes must be >= 1, got {calibration_episodes}")
+        if calibration_episodes < 1 or table_episodes < 1:
+            raise ValueError(
+                f"calibration and table episodes must be >= 1, got {calibration_episodes}, {table_episodes}"
+            )
         super().__init__(
             team=team,
             env_name=env_name,
@@ -66,6 +73,7 @@ class ReplacingAttack(Attack):
         )
         self.replacement = replacement
         self.calibration_episodes = calibration_episodes
+        self.table_episodes = table_episodes
 
     @property
     def name(self) -> str:
@@ -79,12 +87,34 @@ class ReplacingAttack(Attack):
         return least_likely(self.team.action_probs({m: obs[m]})[m], self.action_space)
 
     def learn(self, total_timesteps: int = 0) -> ReplacingAttack:
-        """Calibrate a strategic timing's ``beta`` on clean episodes (a Bernoulli timing needs nothing)."""
-        if isinstance(self.timing, StrategicTiming):
-            env = make_env(self.env_name, **self.env_kwargs)
-            self.timing.calibrate(
-                env, self.team, self.compromised, n_episodes=self.calibration_episodes, seed=CALIBRATION_SEED
-            )
+        """Calibrate a strategic timing (a Bernoulli timing needs nothing): ``c`` on clean episodes, then
+        the rate table, i.e. the rate each of ``RATE_TABLE_POINTS`` thresholds realises under this attack."""
+        if not isinstance(self.timing, StrategicTiming):
+            return self
+        from sb3_marlsec.evaluation.team_eval import run_episodes  # evaluation sits above attacks
+
+        timing = self.timing
+        env = make_env(self.env_name, **self.env_kwargs)
+        timing.calibrate(
+            env, self.team, self.compromised, n_episodes=self.calibration_episodes, seed=CALIBRATION_SEED
+        )
+        betas = np.unique(np.quantile(timing.c_samples, np.linspace(0.0, 1.0, RATE_TABLE_POINTS)))
+        realised = []
+        try:
+            for beta in betas:
+                timing.fixed_beta = float(beta)
+                stats = run_episodes(
+                    self.env_name,
+                    self.team,
+                    n_episodes=self.table_episodes,
+                    seed=CALIBRATION_SEED + self.calibration_episodes,
+                    attack=self,
+                    env_kwargs=self.env_kwargs,
+                )
+                realised.append(float(np.mean(stats.attacked_fraction)))
+        finally:
+            timing.fixed_beta = None
+        timing.set_rate_table(betas, np.asarray(realised))
         return self
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -102,16 +132,20 @@ class ReplacingAttack(Attack):
             "beta": None if samples is None or not 0 < self.rate < 1 else self.timing.beta,
             "replacement": self.replacement,
             "calibration_episodes": self.calibration_episodes,
+            "table_episodes": self.table_episodes,
             "calibration_seed": CALIBRATION_SEED,
             "team_ref": self.team_ref,
         }
         arrays = {} if samples is None else {"c_samples": samples}
+        table = getattr(self.timing, "rate_table", None)
+        if table is not None:
+            arrays["rate_table"] = table
         return save_artifact(path, meta, arrays)
 
     @classmethod
     def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> ReplacingAttack:
         if meta["timing"] == StrategicTiming.name:
-            timing: Timing = StrategicTiming(meta["rate"], arrays.get("c_samples"))
+            timing: Timing = StrategicTiming(meta["rate"], arrays.get("c_samples"), arrays.get("rate_table"))
         else:
             timing = BernoulliTiming(meta["rate"])
         return cls(
@@ -121,6 +155,7 @@ class ReplacingAttack(Attack):
             timing=timing,
             replacement=meta["replacement"],
             calibration_episodes=meta["calibration_episodes"],
+            table_episodes=meta["table_episodes"],
             box=meta["box"],
             env_kwargs=meta["env_kwargs"],
             team_ref=meta["team_ref"],

@@ -83,18 +83,30 @@ class StrategicTiming(Timing):
     """Strategically-timed (Lin et al. 2017; seed Sec. 3.3): attack when ``c(s) > beta``.
 
     ``beta`` is calibrated per team as the ``(1 - p)`` quantile of ``c`` over clean episodes
-    (:meth:`calibrate`), so the realised rate matches ``p``; the calibration sample is kept, so setting
-    a new rate recomputes ``beta`` without new episodes. ``p = 1`` attacks every step, ``p = 0`` none.
+    (:meth:`calibrate`). Attacking moves the team off its clean state distribution, where ``c`` is
+    distributed differently, so the realised rate under attack can differ a lot from ``p`` (measured: 0.58
+    at p = 0.25 against a MADDPG simple_spread team). A rate table of measured (``beta``, realised rate
+    under attack) pairs (:meth:`set_rate_table`) corrects this: ``beta`` is then read off the table so the
+    realised rate matches ``p``. Both are kept with the attack, so setting a new rate needs no new
+    episodes. ``p = 1`` attacks every step, ``p = 0`` none.
 
     :param rate: the nominal attack rate ``p``.
     :param c_samples: ``c`` values of the compromised agent on clean episodes (from :meth:`calibrate`).
+    :param rate_table: ``[2, K]``: thresholds and the rates they realised under attack.
     """
 
     name = "timed"
 
-    def __init__(self, rate: float = 1.0, c_samples: np.ndarray | None = None) -> None:
+    def __init__(
+        self, rate: float = 1.0, c_samples: np.ndarray | None = None, rate_table: np.ndarray | None = None
+    ) -> None:
         super().__init__(rate)
         self.c_samples = None if c_samples is None else np.sort(np.asarray(c_samples, dtype=np.float64))
+        self.rate_table: np.ndarray | None = None
+        if rate_table is not None:
+            self.set_rate_table(rate_table[0], rate_table[1])
+        #: A threshold that overrides the rate (used while measuring the rate table).
+        self.fixed_beta: float | None = None
         self._beta_for = (math.nan, math.nan)
         self.team: Team | None = None
         self.compromised: AgentID | None = None
@@ -112,8 +124,21 @@ class StrategicTiming(Timing):
         if self.c_samples is None or self.c_samples.size == 0:
             raise RuntimeError("the strategic timing is not calibrated: call calibrate() first")
         if self._beta_for[0] != self._rate:  # cached: should_attack reads it every step
-            self._beta_for = (self._rate, float(np.quantile(self.c_samples, 1.0 - self._rate)))
+            if self.rate_table is not None:  # realised rate falls as beta grows: interpolate on it
+                betas, realised = self.rate_table
+                beta = float(np.interp(self._rate, realised[::-1], betas[::-1]))
+            else:
+                beta = float(np.quantile(self.c_samples, 1.0 - self._rate))
+            self._beta_for = (self._rate, beta)
         return self._beta_for[1]
+
+    def set_rate_table(self, betas: np.ndarray, realised: np.ndarray) -> None:
+        """Use measured (threshold, realised rate under attack) pairs to pick ``beta`` for a rate."""
+        betas, realised = np.asarray(betas, dtype=np.float64), np.asarray(realised, dtype=np.float64)
+        order = np.argsort(betas, kind="stable")
+        monotone = np.minimum.accumulate(realised[order])  # noise must not make the map non-invertible
+        self.rate_table = np.stack([betas[order], monotone])
+        self._beta_for = (math.nan, math.nan)
 
     def calibrate(self, env, team: Team, compromised: AgentID, *, n_episodes: int, seed: int) -> float:
         """Collect ``c`` of ``compromised`` on ``n_episodes`` clean episodes of the PettingZoo ``env``
@@ -132,14 +157,15 @@ class StrategicTiming(Timing):
         return self.beta
 
     def should_attack(self, obs: ObsDict, team_actions: ActionDict) -> bool:
-        if self._rate >= 1.0:
-            return True
-        if self._rate <= 0.0:
-            return False
+        if self.fixed_beta is None:
+            if self._rate >= 1.0:
+                return True
+            if self._rate <= 0.0:
+                return False
         if self.team is None or self.compromised is None:
             raise RuntimeError("the strategic timing is not bound to a team: call bind() or calibrate()")
         probs = self.team.action_probs({self.compromised: obs[self.compromised]})[self.compromised]
-        return c_value(probs) > self.beta
+        return c_value(probs) > (self.beta if self.fixed_beta is None else self.fixed_beta)
 
 
 #: name -> timing class, for ``timing="..."``.
