@@ -258,6 +258,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
+    except KeyboardInterrupt:
+        print(
+            "marlsec: interrupted; what was trained is checkpointed (train-team: rerun with --resume)",
+            file=sys.stderr,
+        )
+        return 130
     except (UsageError, ValueError, ZooError, FileNotFoundError) as err:
         message = str(err).splitlines()[0] if str(err) else type(err).__name__
         print(message if message.startswith("marlsec") else f"marlsec: error: {message}", file=sys.stderr)

@@ -145,3 +145,56 @@ def test_train_team_cli_checkpoints_and_resumes(tmp_path, capsys):
     assert main([*argv[:6], "300", "--out", str(out), "--resume", "--no-tensorboard"]) == 0
     assert MADDPG.load(out / "checkpoint.pt").num_timesteps == 300
     assert isinstance(Team.load(out / "team.npz"), MADDPGTeam)
+
+
+def test_interrupted_training_keeps_its_checkpoint(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run"
+    hp = [
+        f"{k}={v}"
+        for k, v in {**TINY, "eval_freq": 1000, "eval_episodes": 2, "checkpoint_freq": 1000}.items()
+    ]
+    calls = {"n": 0}
+    original = MADDPG.train_step
+
+    def interrupt_after_three(self, batch):
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise KeyboardInterrupt("simulated Ctrl-C")
+        return original(self, batch)
+
+    monkeypatch.setattr(MADDPG, "train_step", interrupt_after_three)
+    argv = [
+        "train-team",
+        "--algo",
+        "maddpg",
+        "--env",
+        "simple_spread_v3",
+        "--timesteps",
+        "400",
+        "--out",
+        str(out),
+        "--no-tensorboard",
+        "--hp",
+        *hp,
+    ]
+    assert main(argv) == 130 and "--resume" in capsys.readouterr().err
+    saved = MADDPG.load(out / "checkpoint.pt")
+    assert 0 < saved.num_timesteps < 400 and saved.num_updates == 3
+    monkeypatch.setattr(MADDPG, "train_step", original)
+    assert (
+        main(
+            [
+                "train-team",
+                "--algo",
+                "maddpg",
+                "--env",
+                "simple_spread_v3",
+                "--out",
+                str(out),
+                "--resume",
+                "--no-tensorboard",
+            ]
+        )
+        == 0
+    )
+    assert MADDPG.load(out / "checkpoint.pt").num_timesteps >= 400
