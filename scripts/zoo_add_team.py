@@ -24,9 +24,10 @@ from sb3_marlsec.evaluation import evaluate_team
 from sb3_marlsec.marl.maddpg import TEST_SEED, VALIDATION_SEED
 from sb3_marlsec.teams import Team
 
-SEED_CLAIMS = {
-    "simple_spread_v3": "seed paper: 1.611 occupied landmarks per step; goal >= 1.60",
-    "simple_adversary_v3": "seed paper: squared distance 0.163; goal <= 0.17",
+#: env -> (headline metric, goal, higher is better, the seed's figure)
+GOALS = {
+    "simple_spread_v3": ("occupied_landmarks", 1.60, True, "seed paper 1.611"),
+    "simple_adversary_v3": ("target_sq_distance", 0.17, False, "seed paper 0.163"),
 }
 
 
@@ -54,7 +55,21 @@ def main() -> None:
     result = evaluate_team(env_name, team, n_episodes=args.episodes, seed=TEST_SEED)
     eval_s = time.perf_counter() - start
     metrics = "\n".join(
-        f"  - {key}: **{ci.mean:.4f} ± {ci.half_width:.4f}**" for key, ci in result.metrics.items()
+        f"- {key}: **{ci.mean:.4f} ± {ci.half_width:.4f}**" for key, ci in result.metrics.items()
+    )
+    goal_line = ""
+    if env_name in GOALS:
+        metric, goal, higher, claim = GOALS[env_name]
+        value = result.metrics[metric].mean
+        met = value >= goal if higher else value <= goal
+        goal_line = (
+            f"- goal {metric} {'>=' if higher else '<='} {goal} ({claim}): **{'met' if met else 'NOT met'}**"
+        )
+    asked, reached = config["run"]["n_timesteps"], records[-1]["timesteps"]
+    length = (
+        f"the run asked for {asked:,} env steps and was stopped at about {reached:,} (SIGTERM; checkpointed)"
+        if reached < asked
+        else f"the run's {asked:,} env steps"
     )
     hp = yaml.safe_dump(config["hyperparams"], sort_keys=False).strip().replace("\n", "\n    ")
     card = folder / "README.md"
@@ -68,7 +83,7 @@ the adversary included, plays its own trained policy.
 - command: `marlsec train-team --algo {algo} --env {env_name} --seed {seed} --timesteps {config["run"]["n_timesteps"]} --threads 1`
   (hyperparameters: `hyperparams/{algo}.yml` at this commit), then
   `python scripts/zoo_add_team.py --run {args.run} --which {args.which} --episodes {args.episodes}`
-- seed: {seed}; training env seeds `10000000 * (seed + 1) + episode`
+- seed: {seed}; training env seeds `10000000 * (seed + 1) + episode`; {length}
 - this team: the {"best validation" if args.which == "best" else "last"} checkpoint, at **{chosen["timesteps"]:,} env steps**,
   **{chosen["wall_time"] / 60:.1f} min** of training wall time on this 2-core CPU ({platform.machine()}, 1 torch thread,
   another training run sharing the machine)
@@ -83,7 +98,7 @@ validation), deterministic actions (softmax of the logits), 95% Student-t CI ove
 
 - team reward (sum over the cooperating agents' returns): **{result.team_reward.mean:.3f} ± {result.team_reward.half_width:.3f}**
 {metrics}
-- {SEED_CLAIMS.get(env_name, "")}
+{goal_line}
 - evaluation wall time: {eval_s:.0f} s
 """
     )
