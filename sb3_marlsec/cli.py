@@ -170,15 +170,16 @@ def _train_team(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from sb3_marlsec.attacks import ATTACK_NAMES, make_attack
+    from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, make_attack
     from sb3_marlsec.demo import default_compromised, default_team
     from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
     from sb3_marlsec.serialization import atomic_write_bytes
 
-    names = list(ATTACK_NAMES) if args.attack == "all" else [args.attack]
-    missing = [n for n in names if n not in ATTACK_NAMES]
-    if missing or args.box != "white":
-        raise UsageError(f"evaluate: available now: --attack {'|'.join(ATTACK_NAMES)} --box white")
+    # Learned attackers are evaluated once `marlsec train` and the zoo ship them; the others need no training.
+    available = [n for n in ATTACK_NAMES if n not in LEARNED_OBJECTIVES]
+    names = available if args.attack == "all" else [args.attack]
+    if any(n not in available for n in names) or args.box != "white":
+        raise UsageError(f"evaluate: available now: --attack {'|'.join(available)}|all --box white")
     if args.episodes < 1:
         raise UsageError(f"evaluate: --episodes must be >= 1, got {args.episodes}")
     team = args.team or default_team(args.env)

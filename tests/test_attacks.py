@@ -6,7 +6,7 @@ from conftest import td3_team
 from gymnasium import spaces
 
 from sb3_marlsec import CompromisedAgentEnv, zoo
-from sb3_marlsec.attacks import ATTACK_NAMES, load_attack, make_attack
+from sb3_marlsec.attacks import load_attack, make_attack
 from sb3_marlsec.attacks.replacement import least_likely, uniform
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_attack, evaluate_team
@@ -49,7 +49,7 @@ def jittery_team():
     )
 
 
-@pytest.mark.parametrize("name", ATTACK_NAMES)
+@pytest.mark.parametrize("name", ["random", "timed"])
 def test_realised_rate_matches_nominal(name):
     team = jittery_team()
     kwargs = {"calibration_episodes": 20, "table_episodes": 15}
@@ -150,7 +150,9 @@ def test_strategic_timing_in_gm(team):
 
 
 def test_bad_attack_input(team):
-    with pytest.raises(ValueError, match=r"unknown attack 'sneaky'; valid: \['random', 'timed'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown attack 'sneaky'; valid: \['random', 'timed', 'zero_sum'\]"
+    ):
         make_attack("sneaky", team=team, env_name=ENV, compromised="agent_0")
     with pytest.raises(
         ValueError, match=r"unknown replacement 'worst'; valid: \['least_likely', 'uniform'\]"

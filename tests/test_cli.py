@@ -28,6 +28,10 @@ def test_zoo_list_prints_the_table(capsys):
         (["train", "--attack", "bogus", "--env", "simple_spread_v3"], "invalid choice: 'bogus'"),
         (["train-team", "--algo", "maddpg", "--env", "nope"], "invalid choice: 'nope'"),
         (["evaluate", "--rates", "0,2"], "rates must lie in [0, 1]"),
+        (
+            ["evaluate", "--env", "simple_spread_v3", "--attack", "zero_sum"],
+            "available now: --attack random|timed|all",
+        ),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
         (["demo", "--team", "zoo:maddpg/none"], "unknown zoo team 'maddpg/none'"),
         (["demo", "--team", "/no/such/team.npz"], "no such artefact file"),
@@ -70,3 +74,27 @@ def test_demo_end_to_end_tiny(tmp_path, capsys):
         and results["attacked"]["realised_rate"]["mean"] == 1.0
     )
     assert (tmp_path / "attacker.zip").is_file() and "team reward drop" in out
+
+
+def test_evaluate_prints_the_table_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "ev.json"
+    code, stdout, err = run(
+        [
+            "evaluate",
+            "--env",
+            "simple_spread_v3",
+            "--attack",
+            "random",
+            "--rates",
+            "0,1",
+            "--episodes",
+            "3",
+            "--json",
+            str(out),
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    assert "random" in stdout and "occupied_landmarks" in stdout
+    rows = json.loads(out.read_text())["attacks"]["random"]
+    assert [r["rate"] for r in rows] == [0.0, 1.0] and rows[1]["realised_rate"]["mean"] == 1.0

@@ -5,8 +5,8 @@
 >>> attack.learn()                     # calibrates the timed attack's threshold
 >>> action, attacked = attack.act(obs)
 
-Available now: ``random`` and ``timed`` (least-likely replacement); the learned ``counterfactual`` and
-``zero_sum`` attackers build on :class:`~sb3_marlsec.CompromisedAgentEnv` and arrive next.
+Available now: ``random`` and ``timed`` (least-likely replacement) and the learned ``zero_sum`` attacker
+(SB3 DDPG on :class:`~sb3_marlsec.CompromisedAgentEnv`); the counterfactual-KL attacker arrives next.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from sb3_marlsec.attacks.base import ATTACK_KINDS, Attack
+from sb3_marlsec.attacks.learned import LEARNED_OBJECTIVES, LearnedAttack
 from sb3_marlsec.attacks.replacing import ReplacingAttack
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.serialization import load_artifact
@@ -23,9 +24,9 @@ from sb3_marlsec.teams import Team, as_team
 from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming
 
 #: Attacks :func:`make_attack` builds.
-ATTACK_NAMES: tuple[str, ...] = ("random", "timed")
+ATTACK_NAMES: tuple[str, ...] = ("random", "timed", *LEARNED_OBJECTIVES)
 
-__all__ = ["ATTACK_NAMES", "Attack", "ReplacingAttack", "load_attack", "make_attack"]
+__all__ = ["ATTACK_NAMES", "Attack", "LearnedAttack", "ReplacingAttack", "load_attack", "make_attack"]
 
 
 def make_attack(
@@ -47,6 +48,18 @@ def make_attack(
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
     team_ref = str(team) if isinstance(team, (str, os.PathLike)) else None
     victims: Team = as_team(team, make_env(env_name, **dict(env_kwargs or {})))
+    if name in LEARNED_OBJECTIVES:
+        return LearnedAttack(
+            team=victims,
+            env_name=env_name,
+            compromised=compromised,
+            rate=rate,
+            objective=name,
+            box=box,
+            env_kwargs=env_kwargs,
+            team_ref=team_ref,
+            **kwargs,
+        )
     timing = StrategicTiming(rate) if name == "timed" else BernoulliTiming(rate)
     return ReplacingAttack(
         team=victims,

@@ -156,7 +156,8 @@ class CompromisedAgentEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._obs is None:
             raise RuntimeError("call reset() before step(), and again after an episode ends")
-        env_action = self._to_env_action(np.asarray(action, dtype=np.float64))
+        mask = self._infos.get(self.compromised, {}).get("action_mask")
+        env_action = self.to_env_action(action, mask)
         attacked = self._attack_now
         reward = team_reward = cost = 0.0
         has_cost = False
@@ -259,7 +260,10 @@ class CompromisedAgentEnv(gym.Env):
             self._team_actions = self.team.act(self._obs)
         return done, transition, terminated
 
-    def _to_env_action(self, action: np.ndarray) -> Action:
+    def to_env_action(self, action: np.ndarray, mask: np.ndarray | None = None) -> Action:
+        """Map an attacker action (``Box(-1, 1)``) to the compromised agent's env action (see the module
+        docstring); ``mask`` marks the allowed actions of a ``Discrete`` agent."""
+        action = np.asarray(action, dtype=np.float64)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action has shape {action.shape}, expected {self.action_space.shape}")
         space = self._agent_space
@@ -267,7 +271,6 @@ class CompromisedAgentEnv(gym.Env):
             clipped = np.clip(action, -1.0, 1.0)
             return (self._low + (clipped + 1.0) * self._half_width).astype(space.dtype)
         logits = action.copy()
-        mask = self._infos.get(self.compromised, {}).get("action_mask")
         if mask is not None:
             logits[~np.asarray(mask, dtype=bool)] = -np.inf
         return int(space.start + int(np.argmax(logits)))

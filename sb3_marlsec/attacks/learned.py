@@ -1,0 +1,170 @@
+"""Learned attackers (seed Sec. 3.3): an SB3 policy trained on ``G_m`` plays ``m`` at the attacked steps.
+
+``zero_sum`` (seed Eq. 15) trains on ``r_t = -(team reward)``, white box. The attack composes its SB3
+learner around a :class:`~sb3_marlsec.CompromisedAgentEnv` (STYLE.md §3: imitation's
+``AdversarialTrainer`` holds its ``gen_algo`` the same way); it subclasses nothing of SB3. DDPG by default
+(as the seed); any SB3 algorithm with a ``Box`` action space can be passed. Learned attackers act at the
+steps chosen by Bernoulli(``p``) (DESIGN.md §4), and are trained at the rate they are built with.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import DDPG, PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_marlsec.attacks.base import Attack
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.hyperparams import hyperparams_dir, load_hyperparams, make_action_noise
+from sb3_marlsec.serialization import save_artifact
+from sb3_marlsec.teams.base import Team
+from sb3_marlsec.teams.sb3 import _frozen_copy, _policy_from_spec, _policy_spec, _predict
+from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
+from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
+from sb3_marlsec.wrappers.objectives import OBJECTIVES
+from sb3_marlsec.wrappers.timing import BernoulliTiming
+
+#: SB3 algorithms by name (``algo="..."``); a class may be passed instead.
+ALGOS: dict[str, type[BaseAlgorithm]] = {"DDPG": DDPG, "TD3": TD3, "SAC": SAC, "PPO": PPO}
+#: learned attack name -> G_m objective.
+LEARNED_OBJECTIVES = {"zero_sum": "zero_sum"}
+
+
+class LearnedAttack(Attack):
+    """An SB3 policy trained on ``G_m`` with a given objective.
+
+    :param objective: the learned attack, a key of :data:`LEARNED_OBJECTIVES`.
+    :param algo: an SB3 algorithm name of :data:`ALGOS` or class (default DDPG).
+    :param hyperparams: overrides of ``hyperparams/<algo>.yml`` (SB3 arguments, noise_type, noise_std).
+    :param seed: seed of the learner and of ``G_m``'s episodes during training.
+    """
+
+    kind = "learned"
+
+    def __init__(
+        self,
+        *,
+        team: Team,
+        env_name: str,
+        compromised: AgentID,
+        rate: float = 1.0,
+        objective: str = "zero_sum",
+        algo: str | type[BaseAlgorithm] = "DDPG",
+        hyperparams: Mapping[str, Any] | None = None,
+        seed: int = 0,
+        box: str = "white",
+        env_kwargs: Mapping[str, Any] | None = None,
+        team_ref: str | None = None,
+    ) -> None:
+        if objective not in LEARNED_OBJECTIVES:
+            raise ValueError(f"unknown learned attack {objective!r}; valid: {sorted(LEARNED_OBJECTIVES)}")
+        if isinstance(algo, str) and algo not in ALGOS:
+            raise ValueError(f"unknown SB3 algorithm {algo!r}; valid: {sorted(ALGOS)} or an SB3 class")
+        super().__init__(
+            team=team,
+            env_name=env_name,
+            compromised=compromised,
+            timing=BernoulliTiming(rate),
+            box=box,
+            env_kwargs=env_kwargs,
+            team_ref=team_ref,
+        )
+        self.objective = objective
+        self.algo_class = ALGOS[algo] if isinstance(algo, str) else algo
+        self.hyperparams = dict(hyperparams or {})
+        self.seed = int(seed)
+        self.gm = CompromisedAgentEnv(
+            make_env(env_name, **self.env_kwargs),
+            team,
+            compromised,
+            objective=OBJECTIVES[LEARNED_OBJECTIVES[objective]](),
+            box=box,
+            attack_rate=rate,
+        )
+        self.policy: BasePolicy | None = None
+        self.num_timesteps = 0
+
+    @property
+    def name(self) -> str:
+        return self.objective
+
+    def _config(self) -> dict[str, Any]:
+        algo = self.algo_class.__name__.lower()
+        base = load_hyperparams(algo, self.env_name) if (hyperparams_dir() / f"{algo}.yml").is_file() else {}
+        return {**base, **self.hyperparams}
+
+    def learn(self, total_timesteps: int) -> LearnedAttack:
+        """Train the attacker on ``G_m`` (at the attack's current rate) for ``total_timesteps`` decisions."""
+        if total_timesteps < 1:
+            raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
+        config = self._config()
+        config.pop("policy", None)
+        noise = make_action_noise(config, int(np.prod(self.gm.action_space.shape)))
+        if noise is not None:
+            config["action_noise"] = noise
+        self.gm.attack_rate = self.rate
+        model = self.algo_class("MlpPolicy", self.gm, seed=self.seed, verbose=0, **config)
+        self.gm.reset(seed=self.seed)
+        model.learn(total_timesteps=total_timesteps)
+        self.num_timesteps += model.num_timesteps
+        self.policy = _frozen_copy(model)
+        return self
+
+    def _attack_action(self, obs: ObsDict) -> Action:
+        if self.policy is None:
+            raise RuntimeError(f"the {self.objective} attacker is not trained: call learn() first")
+        m = self.compromised
+        action = _predict(self.policy, obs[m][None], deterministic=True)[0]
+        return self.gm.to_env_action(action)
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        if self.policy is None:
+            raise RuntimeError("an untrained attacker has nothing to save: call learn() first")
+        meta = {
+            "object": "attack",
+            "kind": self.kind,
+            "name": self.name,
+            "env_name": self.env_name,
+            "env_kwargs": self.env_kwargs,
+            "compromised": self.compromised,
+            "box": self.box,
+            "rate": self.rate,
+            "objective": self.objective,
+            "algo": self.algo_class.__name__,
+            "hyperparams": {k: v for k, v in self._config().items() if k != "policy"},
+            "seed": self.seed,
+            "num_timesteps": self.num_timesteps,
+            "policy": _policy_spec(self.policy),
+            "team_ref": self.team_ref,
+        }
+        arrays = {k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()}
+        return save_artifact(path, meta, arrays)
+
+    @classmethod
+    def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> LearnedAttack:
+        algo = meta["algo"] if meta["algo"] in ALGOS else "DDPG"
+        attack = cls(
+            team=team,
+            env_name=meta["env_name"],
+            compromised=meta["compromised"],
+            rate=meta["rate"],
+            objective=meta["objective"],
+            algo=algo,
+            hyperparams=meta["hyperparams"],
+            seed=meta["seed"],
+            box=meta["box"],
+            env_kwargs=meta["env_kwargs"],
+            team_ref=meta["team_ref"],
+        )
+        policy = _policy_from_spec(meta["policy"])
+        policy.load_state_dict({k: th.as_tensor(v) for k, v in arrays.items()})
+        attack.policy = _frozen_copy(policy)
+        attack.num_timesteps = int(meta["num_timesteps"])
+        return attack
