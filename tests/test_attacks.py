@@ -151,7 +151,8 @@ def test_strategic_timing_in_gm(team):
 
 def test_bad_attack_input(team):
     with pytest.raises(
-        ValueError, match=r"unknown attack 'sneaky'; valid: \['random', 'timed', 'zero_sum'\]"
+        ValueError,
+        match=r"unknown attack 'sneaky'; valid: \['random', 'timed', 'counterfactual', 'zero_sum'\]",
     ):
         make_attack("sneaky", team=team, env_name=ENV, compromised="agent_0")
     with pytest.raises(

@@ -229,7 +229,9 @@ def test_bad_rates(rate):
 
 
 def test_unknown_objective_box_timing():
-    with pytest.raises(ValueError, match=r"unknown objective 'zerosum'; valid: \['zero_sum'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown objective 'zerosum'; valid: \['counterfactual', 'zero_sum'\]"
+    ):
         gm(objective="zerosum")
     with pytest.raises(ValueError, match=r"unknown box 'grey'; valid: \['white'\]"):
         gm(box="grey")

@@ -1,6 +1,7 @@
 """Learned attackers (seed Sec. 3.3): an SB3 policy trained on ``G_m`` plays ``m`` at the attacked steps.
 
-``zero_sum`` (seed Eq. 15) trains on ``r_t = -(team reward)``, white box. The attack composes its SB3
+``zero_sum`` (seed Eq. 15) trains on ``r_t = -(team reward)``; ``counterfactual`` (seed Eq. 14, ``l = 1``)
+on the KL its action causes in its teammates' next-step policies; both white box. The attack composes its SB3
 learner around a :class:`~sb3_marlsec.CompromisedAgentEnv` (STYLE.md §3: imitation's
 ``AdversarialTrainer`` holds its ``gen_algo`` the same way); it subclasses nothing of SB3. DDPG by default
 (as the seed); any SB3 algorithm with a ``Box`` action space can be passed. Learned attackers act at the
@@ -34,7 +35,7 @@ from sb3_marlsec.wrappers.timing import BernoulliTiming
 #: SB3 algorithms by name (``algo="..."``); a class may be passed instead.
 ALGOS: dict[str, type[BaseAlgorithm]] = {"DDPG": DDPG, "TD3": TD3, "SAC": SAC, "PPO": PPO}
 #: learned attack name -> G_m objective.
-LEARNED_OBJECTIVES = {"zero_sum": "zero_sum"}
+LEARNED_OBJECTIVES = {"counterfactual": "counterfactual", "zero_sum": "zero_sum"}
 
 
 class LearnedAttack(Attack):

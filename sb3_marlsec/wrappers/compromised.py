@@ -28,6 +28,7 @@ from pettingzoo.utils.conversions import aec_to_parallel
 from pettingzoo.utils.env import AECEnv, ParallelEnv
 
 from sb3_marlsec.envs import default_team_agents
+from sb3_marlsec.envs.state import check_snapshots
 from sb3_marlsec.teams import Team, as_team
 from sb3_marlsec.type_aliases import Action, AgentID, Transition
 from sb3_marlsec.wrappers.objectives import Objective, make_objective
@@ -98,6 +99,9 @@ class CompromisedAgentEnv(gym.Env):
             raise ValueError(f"objective {self.objective.name!r} supports boxes {list(self.objective.boxes)}")
         self.timing = make_timing(timing, attack_rate)
         self.objective.bind(self)
+        self._counterfactual = self.objective.needs_counterfactual
+        if self._counterfactual:
+            check_snapshots(env)
         self.timing.bind(self.team, compromised)
 
         self._agent_space = env.action_space(compromised)
@@ -227,6 +231,8 @@ class CompromisedAgentEnv(gym.Env):
         actions = dict(team_actions)
         if attacked:
             actions[m] = env_action
+            if self._counterfactual:  # white box: the objective branches from the current state
+                self.objective.before_step(self, team_actions, actions)
         next_obs, rewards, terms, truncs, infos = self.env.step(actions)
         team_reward = 0.0
         for agent in self.team_agents:
