@@ -11,7 +11,9 @@ without it.
 from __future__ import annotations
 
 import json
+import shlex
 import signal
+import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -103,6 +105,7 @@ def train_team(
         trainer = MADDPG(env_name, seed, env_kwargs=run.get("env_kwargs"), **config)
         out.mkdir(parents=True, exist_ok=True)
     resolved = {
+        "command": " ".join(["marlsec", *(shlex.quote(a) for a in sys.argv[1:])]) if sys.argv[1:] else None,
         "algo": algo,
         "env": env_name,
         "seed": trainer.seed,

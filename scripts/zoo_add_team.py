@@ -38,6 +38,9 @@ def main() -> None:
     parser.add_argument("--run", type=Path, required=True)
     parser.add_argument("--which", choices=("best", "last"), default="best")
     parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument(
+        "--command", help="the exact training command (default: the run's config.yml 'command')"
+    )
     args = parser.parse_args()
 
     config = yaml.safe_load((args.run / "config.yml").read_text())
@@ -66,6 +69,11 @@ def main() -> None:
             f"- goal {metric} {'>=' if higher else '<='} {goal} ({claim}): **{'met' if met else 'NOT met'}**"
         )
     asked, reached = config["run"]["n_timesteps"], records[-1]["timesteps"]
+    command = (
+        args.command
+        or config.get("command")
+        or (f"marlsec train-team --algo {algo} --env {env_name} --seed {seed} --timesteps {asked}")
+    )
     length = (
         f"the run asked for {asked:,} env steps and was stopped at about {reached:,} (SIGTERM; checkpointed)"
         if reached < asked
@@ -80,7 +88,7 @@ Trained with `sb3_marlsec.marl.MADDPG` (Lowe et al. 2017; batched over agents) o
 (PettingZoo 1.24.3 MPE, 25-step episodes, continuous actions). Actors only (frozen `MADDPGTeam`); every agent,
 the adversary included, plays its own trained policy.
 
-- command: `marlsec train-team --algo {algo} --env {env_name} --seed {seed} --timesteps {config["run"]["n_timesteps"]} --threads 1`
+- command: `{command}`
   (hyperparameters: `hyperparams/{algo}.yml` at this commit), then
   `python scripts/zoo_add_team.py --run {args.run} --which {args.which} --episodes {args.episodes}`
 - seed: {seed}; training env seeds `10000000 * (seed + 1) + episode`; {length}
