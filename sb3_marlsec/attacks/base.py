@@ -110,6 +110,25 @@ class Attack(ABC):
     def learn(self, total_timesteps: int) -> Attack:
         """Train (learned attacks) or calibrate (the others)."""
 
+    @property
+    def name(self) -> str:
+        """The attack's name in ``ATTACK_NAMES``."""
+        return self.kind
+
+    def _meta(self) -> dict[str, Any]:
+        """The JSON fields every saved attack has (``load_attack`` reads them)."""
+        return {
+            "object": "attack",
+            "kind": self.kind,
+            "name": self.name,
+            "env_name": self.env_name,
+            "env_kwargs": self.env_kwargs,
+            "compromised": self.compromised,
+            "box": self.box,
+            "rate": self.rate,
+            "team_ref": self.team_ref,
+        }
+
     @abstractmethod
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the attack to one pickle-free file (see :func:`~sb3_marlsec.attacks.load_attack`)."""

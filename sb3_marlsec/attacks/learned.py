@@ -129,21 +129,13 @@ class LearnedAttack(Attack):
         if self.policy is None:
             raise RuntimeError("an untrained attacker has nothing to save: call learn() first")
         meta = {
-            "object": "attack",
-            "kind": self.kind,
-            "name": self.name,
-            "env_name": self.env_name,
-            "env_kwargs": self.env_kwargs,
-            "compromised": self.compromised,
-            "box": self.box,
-            "rate": self.rate,
+            **self._meta(),
             "objective": self.objective,
             "algo": self.algo_class.__name__,
             "hyperparams": {k: v for k, v in self._config().items() if k != "policy"},
             "seed": self.seed,
             "num_timesteps": self.num_timesteps,
             "policy": _policy_spec(self.policy),
-            "team_ref": self.team_ref,
         }
         arrays = {k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()}
         return save_artifact(path, meta, arrays)

@@ -120,21 +120,13 @@ class ReplacingAttack(Attack):
     def save(self, path: str | os.PathLike[str]) -> Path:
         samples = getattr(self.timing, "c_samples", None)
         meta = {
-            "object": "attack",
-            "kind": self.kind,
-            "name": self.name,
-            "env_name": self.env_name,
-            "env_kwargs": self.env_kwargs,
-            "compromised": self.compromised,
-            "box": self.box,
-            "rate": self.rate,
+            **self._meta(),
             "timing": self.timing.name,
             "beta": None if samples is None or not 0 < self.rate < 1 else self.timing.beta,
             "replacement": self.replacement,
             "calibration_episodes": self.calibration_episodes,
             "table_episodes": self.table_episodes,
             "calibration_seed": CALIBRATION_SEED,
-            "team_ref": self.team_ref,
         }
         arrays = {} if samples is None else {"c_samples": samples}
         table = getattr(self.timing, "rate_table", None)
