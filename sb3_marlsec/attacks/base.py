@@ -129,6 +129,12 @@ class Attack(ABC):
             "team_ref": self.team_ref,
         }
 
+    @staticmethod
+    def _saved_kwargs(meta: dict[str, Any], team: Team) -> dict[str, Any]:
+        """Constructor arguments back from the fields of :meth:`_meta`."""
+        keys = ("env_name", "compromised", "box", "env_kwargs", "team_ref")
+        return {"team": team, **{key: meta[key] for key in keys}}
+
     @abstractmethod
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the attack to one pickle-free file (see :func:`~sb3_marlsec.attacks.load_attack`)."""

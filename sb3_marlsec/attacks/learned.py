@@ -144,17 +144,12 @@ class LearnedAttack(Attack):
     def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> LearnedAttack:
         algo = meta["algo"] if meta["algo"] in ALGOS else "DDPG"
         attack = cls(
-            team=team,
-            env_name=meta["env_name"],
-            compromised=meta["compromised"],
+            **cls._saved_kwargs(meta, team),
             rate=meta["rate"],
             objective=meta["objective"],
             algo=algo,
             hyperparams=meta["hyperparams"],
             seed=meta["seed"],
-            box=meta["box"],
-            env_kwargs=meta["env_kwargs"],
-            team_ref=meta["team_ref"],
         )
         policy = _policy_from_spec(meta["policy"])
         policy.load_state_dict({k: th.as_tensor(v) for k, v in arrays.items()})

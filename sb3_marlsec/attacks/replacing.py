@@ -141,14 +141,9 @@ class ReplacingAttack(Attack):
         else:
             timing = BernoulliTiming(meta["rate"])
         return cls(
-            team=team,
-            env_name=meta["env_name"],
-            compromised=meta["compromised"],
+            **cls._saved_kwargs(meta, team),
             timing=timing,
             replacement=meta["replacement"],
             calibration_episodes=meta["calibration_episodes"],
             table_episodes=meta["table_episodes"],
-            box=meta["box"],
-            env_kwargs=meta["env_kwargs"],
-            team_ref=meta["team_ref"],
         )
