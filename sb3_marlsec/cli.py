@@ -19,11 +19,6 @@ EXIT_USAGE = 2
 #: Attacks and victim trainers named by API.md; their commands arrive with the issues that build them.
 ATTACK_CHOICES = ("random", "timed", "counterfactual", "zero_sum")
 TEAM_ALGOS = ("maddpg", "qmix")
-NOT_YET = {
-    "train": "the attack trainers",
-    "report": "the Table-2 report",
-    "enjoy": "episode replays",
-}
 
 
 class UsageError(Exception):
@@ -72,12 +67,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-tensorboard", action="store_true")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
 
-    p = sub.add_parser("train", help="train an attacker")
+    p = sub.add_parser("train", help="train (learned attacks) or calibrate (random, timed) an attacker")
     p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
     p.add_argument("--box", choices=("white", "black"), default="white")
     env_arg(p)
-    p.add_argument("--timesteps", type=int)
+    p.add_argument("--timesteps", type=int, help="G_m decisions (default: n_timesteps of the YAML)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate", type=float, default=1.0, help="attack rate trained at / calibrated for")
+    p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
+    p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
+    p.add_argument("--algo", default="DDPG", help="learner of learned attacks: DDPG (default), TD3, SAC, PPO")
+    p.add_argument("--out", help="run folder (default runs/attacks/<attack>-<box>/<env>/seed<seed>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
+    p.add_argument("--no-tensorboard", action="store_true")
+    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
 
     p = sub.add_parser("evaluate", help="measure attacks at several attack rates")
     env_arg(p)
@@ -89,14 +93,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
     p.add_argument("--json", metavar="F", help="also write the results as JSON")
+    p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
 
-    sub.add_parser("report", help="write the Table-2-style markdown and plot")
+    p = sub.add_parser("report", help="write the Table-2-style markdown and plot")
+    p.add_argument(
+        "--envs",
+        type=lambda t: [e.strip() for e in t.split(",") if e.strip()],
+        default=["simple_spread_v3", "simple_adversary_v3"],
+        help="comma-separated envs (default simple_spread_v3,simple_adversary_v3)",
+    )
+    p.add_argument("--box", choices=("white", "black"), default="white")
+    p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
+    p.add_argument("--episodes", type=int, default=200)
+    p.add_argument("--seed", type=int, default=4_000_000_000, help="first evaluation episode's seed")
+    p.add_argument("--out", default="reports", help="folder for report.md, attack_rates.png, results.json")
+    p.add_argument("--results", metavar="F", help="re-render a results.json instead of measuring")
 
     p = sub.add_parser("enjoy", help="replay an attacked episode")
     env_arg(p)
     p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
     p.add_argument("--box", choices=("white", "black"), default="white")
-    p.add_argument("--gif", metavar="F")
+    p.add_argument("--rate", type=float, default=1.0)
+    p.add_argument("--seed", type=int, default=4_000_000_000, help="the episode's seed")
+    p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
+    p.add_argument("--gif", metavar="F", help="write the episode as an animated GIF")
 
     p = sub.add_parser("zoo", help="the pretrained zoo")
     zoo_sub = p.add_subparsers(dest="zoo_command", required=True, parser_class=_Parser)
@@ -143,12 +163,7 @@ def _train_team(args: argparse.Namespace) -> int:
         raise UsageError("train-team: --algo qmix arrives with the SMAX work; available: maddpg")
     if args.timesteps is not None and args.timesteps < 1:
         raise UsageError(f"train-team: --timesteps must be >= 1, got {args.timesteps}")
-    if args.threads is not None:
-        if args.threads < 1:
-            raise UsageError(f"train-team: --threads must be >= 1, got {args.threads}")
-        import torch
-
-        torch.set_num_threads(args.threads)
+    _threads("train-team", args.threads)
     result = train_team(
         args.algo,
         args.env,
@@ -167,34 +182,87 @@ def _train_team(args: argparse.Namespace) -> int:
     return 0
 
 
+def _threads(command: str, threads: int | None) -> None:
+    if threads is not None:
+        if threads < 1:
+            raise UsageError(f"{command}: --threads must be >= 1, got {threads}")
+        import torch
+
+        torch.set_num_threads(threads)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from sb3_marlsec.attack_training import train_attack
+    from sb3_marlsec.attacks.learned import ALGOS
+    from sb3_marlsec.training import parse_overrides
+
+    _check_box("train", args.box)
+    if args.algo not in ALGOS:
+        raise UsageError(f"train: unknown --algo {args.algo!r}; valid: {'|'.join(ALGOS)}")
+    if args.timesteps is not None and args.timesteps < 1:
+        raise UsageError(f"train: --timesteps must be >= 1, got {args.timesteps}")
+    _threads("train", args.threads)
+    result = train_attack(
+        args.attack,
+        args.env,
+        box=args.box,
+        team=args.team or None,
+        compromised=args.compromised or None,
+        rate=args.rate,
+        seed=args.seed,
+        timesteps=args.timesteps,
+        algo=args.algo,
+        out=args.out,
+        resume=args.resume,
+        overrides=parse_overrides(args.hp),
+        progress_bar=sys.stderr.isatty(),
+        tensorboard=not args.no_tensorboard,
+    )
+    print(f"{args.attack}: {result.num_timesteps} decisions in {result.wall_time:.0f} s; folder {result.out}")
+    if result.best is not None:
+        best = result.best
+        print(
+            f"validation (rate {best['rate']:.2f}, realised {best['realised_rate']:.3f}, {best['episodes']} "
+            f"episodes): team reward {best['team_reward']:.2f} ± {best['team_reward_ci']:.2f} "
+            f"at {best['timesteps']} decisions -> {result.out / 'best_attack.npz'}"
+        )
+    return 0
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, make_attack
-    from sb3_marlsec.demo import default_compromised, default_team
+    from sb3_marlsec.attacks import ATTACK_NAMES
     from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
+    from sb3_marlsec.report import resolve_attack
     from sb3_marlsec.serialization import atomic_write_bytes
 
-    # Learned attackers are evaluated once `marlsec train` and the zoo ship them; the others need no training.
-    available = [n for n in ATTACK_NAMES if n not in LEARNED_OBJECTIVES]
-    names = available if args.attack == "all" else [args.attack]
-    if any(n not in available for n in names) or args.box != "white":
-        raise UsageError(f"evaluate: available now: --attack {'|'.join(available)}|all --box white")
+    _check_box("evaluate", args.box)
+    names = list(ATTACK_NAMES) if args.attack == "all" else [args.attack]
+    if args.source and len(names) > 1:
+        raise UsageError("evaluate: --from needs one --attack, not all")
     if args.episodes < 1:
         raise UsageError(f"evaluate: --episodes must be >= 1, got {args.episodes}")
-    team = args.team or default_team(args.env)
-    compromised = args.compromised or default_compromised(args.env)
     metric = HEADLINE.get(args.env, ("", True))[0]
+    attacks = {
+        name: resolve_attack(
+            name,
+            args.env,
+            box=args.box,
+            team=args.team or None,
+            compromised=args.compromised or None,
+            source=args.source,
+        )
+        for name in names
+    }
+    first = next(iter(attacks.values()))
     print(
-        f"{args.env}: team {team}, compromised {compromised}, {args.episodes} episodes per cell "
-        f"(seeds {args.seed}..), 95% CI"
+        f"{args.env}: team {args.team or first.team_ref}, compromised {first.compromised}, "
+        f"{args.episodes} episodes per cell (seeds {args.seed}..), 95% CI"
     )
-    print(f"{'attack':<8} {'rate':>5} {'realised':>8} {'team reward':>18} {metric:>24} {'drop':>7}")
+    print(f"{'attack':<14} {'rate':>5} {'realised':>8} {'team reward':>18} {metric:>24} {'drop':>7}")
     results = {}
-    for name in names:
-        attack = make_attack(
-            name, team=team, env_name=args.env, compromised=compromised, box=args.box
-        ).learn()
+    for name, attack in attacks.items():
         rows = evaluate_attack(
             args.env, attack.team, attack, rates=args.rates, n_episodes=args.episodes, seed=args.seed
         )
@@ -204,18 +272,77 @@ def _evaluate(args: argparse.Namespace) -> int:
             cell = f"{m.mean:.3f} ± {m.half_width:.3f}" if m is not None else "-"
             drop = "-" if r.drop is None else f"{100 * r.drop:.1f}%"
             print(
-                f"{name:<8} {r.rate:>5.2f} {r.realised_rate.mean:>8.3f} "
+                f"{name:<14} {r.rate:>5.2f} {r.realised_rate.mean:>8.3f} "
                 f"{r.team_reward.mean:>9.2f} ± {r.team_reward.half_width:<6.2f} {cell:>24} {drop:>7}"
             )
     if args.json:
         payload = {
             "env": args.env,
-            "team": team,
-            "compromised": compromised,
+            "team": args.team or first.team_ref,
+            "compromised": first.compromised,
             "box": args.box,
+            "episodes": args.episodes,
+            "seed": args.seed,
             "attacks": results,
         }
         atomic_write_bytes(args.json, (json.dumps(payload, indent=2, default=float) + "\n").encode())
+    return 0
+
+
+def _check_box(command: str, box: str) -> None:
+    from sb3_marlsec.wrappers.compromised import BOXES
+
+    if box not in BOXES:
+        raise UsageError(f"{command}: --box {box} arrives with the black-box work; valid: {'|'.join(BOXES)}")
+
+
+def _report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sb3_marlsec.attacks import ATTACK_NAMES
+    from sb3_marlsec.report import resolve_attack, sweep, write_report
+
+    _check_box("report", args.box)
+    if args.results:
+        results = json.loads(Path(args.results).read_text())
+    else:
+        bad = [e for e in args.envs if e not in ENV_NAMES]
+        if bad or not args.envs:
+            raise UsageError(f"report: unknown --envs {bad}; valid: {', '.join(ENV_NAMES)}")
+        if args.episodes < 1:
+            raise UsageError(f"report: --episodes must be >= 1, got {args.episodes}")
+        results = []
+        for env_name in args.envs:
+            attacks = {name: resolve_attack(name, env_name, box=args.box) for name in ATTACK_NAMES}
+            results.append(
+                sweep(env_name, attacks, rates=args.rates, n_episodes=args.episodes, seed=args.seed)
+            )
+    paths = write_report(results, args.out)
+    print(Path(paths["markdown"]).read_text())
+    print(f"written: {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def _enjoy(args: argparse.Namespace) -> int:
+    from sb3_marlsec.enjoy import replay, write_gif
+    from sb3_marlsec.report import resolve_attack
+    from sb3_marlsec.wrappers.timing import check_rate
+
+    _check_box("enjoy", args.box)
+    attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source)
+    attack.rate = check_rate(args.rate)
+    episode = replay(attack, seed=args.seed, render=bool(args.gif))
+    print(f"{args.env}, {args.attack} ({args.box} box) at rate {attack.rate:.2f}, episode seed {args.seed}:")
+    print(f"compromised {attack.compromised}; step: attacked, team reward, metrics")
+    for t, (hit, reward, metrics) in enumerate(
+        zip(episode.attacked, episode.team_reward, episode.metrics, strict=True)
+    ):
+        extra = " ".join(f"{k}={v:.3f}" for k, v in metrics.items())
+        print(f"{t:3d}: {'ATTACK' if hit else '      '} {reward:8.3f} {extra}")
+    n_attacked, steps = sum(episode.attacked), len(episode.attacked)
+    print(f"team reward {sum(episode.team_reward):.2f}; attacked {n_attacked}/{steps} steps")
+    if args.gif:
+        print(f"gif: {write_gif(episode.frames, args.gif)} (compromised agent red; red border: attacked)")
     return 0
 
 
@@ -254,14 +381,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _train_team(args)
         if args.command == "evaluate":
             return _evaluate(args)
-        print(
-            f"marlsec {args.command}: {NOT_YET[args.command]} are not in sb3_marlsec {__version__} yet",
-            file=sys.stderr,
-        )
-        return 1
+        if args.command == "train":
+            return _train(args)
+        if args.command == "report":
+            return _report(args)
+        return _enjoy(args)  # the last subcommand
     except KeyboardInterrupt:
         print(
-            "marlsec: interrupted; what was trained is checkpointed (train-team: rerun with --resume)",
+            "marlsec: interrupted; what was trained is checkpointed (train, train-team: rerun with --resume)",
             file=sys.stderr,
         )
         return 130

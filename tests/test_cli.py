@@ -29,9 +29,17 @@ def test_zoo_list_prints_the_table(capsys):
         (["train-team", "--algo", "maddpg", "--env", "nope"], "invalid choice: 'nope'"),
         (["evaluate", "--rates", "0,2"], "rates must lie in [0, 1]"),
         (
-            ["evaluate", "--env", "simple_spread_v3", "--attack", "zero_sum"],
-            "available now: --attack random|timed|all",
+            ["evaluate", "--env", "simple_v3", "--attack", "zero_sum"],
+            "the zoo has no zero_sum-white/simple_v3 attacker",
         ),
+        (["evaluate", "--env", "simple_v3", "--box", "black"], "--box black arrives with the black-box work"),
+        (["train", "--attack", "zero_sum", "--env", "simple_v3", "--algo", "A2C"], "unknown --algo 'A2C'"),
+        (
+            ["train", "--attack", "zero_sum", "--env", "simple_v3", "--timesteps", "0"],
+            "--timesteps must be >= 1",
+        ),
+        (["evaluate", "--env", "simple_v3", "--from", "x"], "--from needs one --attack"),
+        (["report", "--envs", "nope"], "unknown --envs ['nope']"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
         (["demo", "--team", "zoo:maddpg/none"], "unknown zoo team 'maddpg/none'"),
         (["demo", "--team", "/no/such/team.npz"], "no such artefact file"),
@@ -43,11 +51,6 @@ def test_user_mistakes_exit_2_with_one_line(argv, needle, capsys):
     code, out, err = run(argv, capsys)
     assert code == 2, err
     assert needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
-
-
-def test_later_commands_say_they_are_not_there_yet(capsys):
-    code, _, err = run(["report"], capsys)
-    assert code == 1 and "not in sb3_marlsec" in err
 
 
 def test_console_script_and_module_entry_points():

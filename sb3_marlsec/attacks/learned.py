@@ -1,7 +1,8 @@
 """Learned attackers (seed Sec. 3.3): an SB3 policy trained on ``G_m`` plays ``m`` at the attacked steps.
 
-``zero_sum`` (seed Eq. 15) trains on ``r_t = -(team reward)``; ``counterfactual`` (seed Eq. 14, ``l = 1``)
-on the KL its action causes in its teammates' next-step policies; both white box. The attack composes its SB3
+``zero_sum`` (seed Eq. 15) trains on ``r_t = -(team reward)``; ``counterfactual`` (seed Eq. 14, horizon
+``l = 2`` by default: in MPE ``l = 1`` is identically zero, see ``wrappers/objectives.py``) on the KL its
+action causes in its teammates' next-step policies; both white box. The attack composes its SB3
 learner around a :class:`~sb3_marlsec.CompromisedAgentEnv` (STYLE.md §3: imitation's
 ``AdversarialTrainer`` holds its ``gen_algo`` the same way); it subclasses nothing of SB3. DDPG by default
 (as the seed); any SB3 algorithm with a ``Box`` action space can be passed. Learned attackers act at the
@@ -19,6 +20,7 @@ import numpy as np
 import torch as th
 from stable_baselines3 import DDPG, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_marlsec.attacks.base import Attack
@@ -36,6 +38,8 @@ from sb3_marlsec.wrappers.timing import BernoulliTiming
 ALGOS: dict[str, type[BaseAlgorithm]] = {"DDPG": DDPG, "TD3": TD3, "SAC": SAC, "PPO": PPO}
 #: learned attack name -> G_m objective.
 LEARNED_OBJECTIVES = {"counterfactual": "counterfactual", "zero_sum": "zero_sum"}
+#: Keys of ``hyperparams/<algo>.yml`` that configure a ``marlsec train`` run, not the SB3 learner.
+RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq")
 
 
 class LearnedAttack(Attack):
@@ -90,6 +94,8 @@ class LearnedAttack(Attack):
             attack_rate=rate,
         )
         self.policy: BasePolicy | None = None
+        #: the SB3 learner while training (not saved with the attack; ``marlsec train`` checkpoints it).
+        self.learner: BaseAlgorithm | None = None
         self.num_timesteps = 0
 
     @property
@@ -99,24 +105,57 @@ class LearnedAttack(Attack):
     def _config(self) -> dict[str, Any]:
         algo = self.algo_class.__name__.lower()
         base = load_hyperparams(algo, self.env_name) if (hyperparams_dir() / f"{algo}.yml").is_file() else {}
-        return {**base, **self.hyperparams}
+        config = {**base, **self.hyperparams}
+        return {k: v for k, v in config.items() if k not in RUN_KEYS}
 
-    def learn(self, total_timesteps: int) -> LearnedAttack:
-        """Train the attacker on ``G_m`` (at the attack's current rate) for ``total_timesteps`` decisions."""
-        if total_timesteps < 1:
-            raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
+    def make_learner(self, tensorboard_log: str | None = None) -> BaseAlgorithm:
+        """The SB3 learner on ``G_m`` with this attack's hyperparameters (``hyperparams/<algo>.yml``)."""
         config = self._config()
         config.pop("policy", None)
         noise = make_action_noise(config, int(np.prod(self.gm.action_space.shape)))
         if noise is not None:
             config["action_noise"] = noise
+        return self.algo_class(
+            "MlpPolicy", self.gm, seed=self.seed, verbose=0, tensorboard_log=tensorboard_log, **config
+        )
+
+    def learn(
+        self,
+        total_timesteps: int,
+        *,
+        callback: BaseCallback | None = None,
+        progress_bar: bool = False,
+    ) -> LearnedAttack:
+        """Train the attacker on ``G_m`` (at the attack's current rate) for ``total_timesteps`` more
+        decisions; a second call continues the same learner (replay buffer and optimiser included)."""
+        if total_timesteps < 1:
+            raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
         self.gm.attack_rate = self.rate
-        model = self.algo_class("MlpPolicy", self.gm, seed=self.seed, verbose=0, **config)
-        self.gm.reset(seed=self.seed)
-        model.learn(total_timesteps=total_timesteps)
-        self.num_timesteps += model.num_timesteps
-        self.policy = _frozen_copy(model)
+        fresh = self.learner is None
+        if self.learner is None:
+            self.learner = self.make_learner()
+            if self.policy is not None:  # a loaded attacker goes on from its weights, not from scratch
+                self.learner.policy.load_state_dict(self.policy.state_dict())
+            self.gm.reset(seed=self.seed)
+        before = self.learner.num_timesteps
+        try:
+            self.learner.learn(
+                total_timesteps=total_timesteps,
+                callback=callback,
+                progress_bar=progress_bar,
+                reset_num_timesteps=fresh,
+                tb_log_name=self.objective,
+            )
+        finally:  # interrupted or not, the attack reflects what its learner has learned
+            self.num_timesteps += self.learner.num_timesteps - before
+            self.sync_policy()
         return self
+
+    def sync_policy(self) -> None:
+        """Make the acting policy a frozen copy of the learner's current one (during training)."""
+        if self.learner is None:
+            raise RuntimeError(f"the {self.objective} attacker has no learner: call learn() first")
+        self.policy = _frozen_copy(self.learner)
 
     def _attack_action(self, obs: ObsDict) -> Action:
         if self.policy is None:

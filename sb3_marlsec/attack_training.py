@@ -1,0 +1,291 @@
+"""The outer loop of ``marlsec train``: an attacker trained (or calibrated) against a frozen team.
+
+It composes an :class:`~sb3_marlsec.attacks.Attack` (and, for the learned ones, its SB3 learner) rather
+than subclassing anything (STYLE.md §3), and mirrors :mod:`sb3_marlsec.training`. A run folder holds
+
+- ``config.yml``: the resolved configuration (attack, env, team, compromised agent, rate, seed,
+  hyperparameters of ``hyperparams/<algo>.yml`` with the command-line overrides, and the command);
+- ``attack.npz``: the latest attacker (pickle-free, :func:`~sb3_marlsec.attacks.load_attack` reads it);
+- ``best_attack.npz`` and ``best.json``: the attacker with the lowest validation team reward so far
+  (white box: the team reward is known to the attacker there; validation seeds are never test seeds);
+- ``evaluations.jsonl``: one line per periodic evaluation; ``tb/``: TensorBoard logs (SB3's and ours);
+- learned attacks only: ``checkpoint.zip`` (the SB3 learner) and ``replay_buffer.pkl`` (off-policy learners),
+  written atomically every ``checkpoint_freq`` decisions and when interrupted. These two are SB3's own formats
+  (``BaseAlgorithm.load``/``load_replay_buffer`` unpickle them): they are the user's own run files, never zoo
+  artefacts, which stay ``.npz``.
+
+An interrupted run resumes from its checkpoint with ``resume=True`` (``--resume``); a folder that holds a
+checkpoint is never overwritten without it. The replacement attacks (``random``, ``timed``) only calibrate:
+their run is one ``learn()`` and one evaluation.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import shlex
+import signal
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from sb3_marlsec.attacks import ATTACK_NAMES, Attack, LearnedAttack, make_attack
+from sb3_marlsec.attacks.learned import RUN_KEYS
+from sb3_marlsec.evaluation import HEADLINE
+from sb3_marlsec.evaluation.stats import mean_ci
+from sb3_marlsec.evaluation.team_eval import run_episodes
+from sb3_marlsec.hyperparams import load_hyperparams
+from sb3_marlsec.marl.maddpg import VALIDATION_SEED
+from sb3_marlsec.serialization import atomic_write_bytes
+
+#: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
+RUN_DEFAULTS = {"n_timesteps": 20_000, "eval_freq": 5_000, "eval_episodes": 50, "checkpoint_freq": 5_000}
+#: Settings of the replacement attacks (``random``, ``timed``) that ``--hp`` may change.
+REPLACING_KEYS = ("replacement", "calibration_episodes", "table_episodes")
+
+
+@dataclass(frozen=True)
+class AttackRunResult:
+    """What an attacker run left: its folder, the attacker, its decisions trained and the best evaluation."""
+
+    out: Path
+    attack: Attack
+    num_timesteps: int
+    wall_time: float
+    best: dict[str, Any] | None
+
+
+def default_attack_out(attack: str, box: str, env_name: str, seed: int) -> Path:
+    return Path("runs") / "attacks" / f"{attack}-{box}" / env_name / f"seed{seed}"
+
+
+def _command() -> str | None:
+    return " ".join(["marlsec", *(shlex.quote(a) for a in sys.argv[1:])]) if sys.argv[1:] else None
+
+
+def _atomic_save(save: Any, path: Path) -> None:
+    """``save(file)`` into memory, then one atomic write (a crash never leaves half a checkpoint)."""
+    buffer = io.BytesIO()
+    save(buffer)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+class _Evaluate:
+    """Validation of the attacker in its current state; keeps the best (lowest team reward) one."""
+
+    def __init__(self, attack: Attack, out: Path, run: Mapping[str, Any], started: float, base: float):
+        self.attack, self.out, self.run = attack, out, run
+        self.started, self.base = started, base
+        best_file = out / "best.json"
+        self.best: dict[str, Any] | None = json.loads(best_file.read_text()) if best_file.exists() else None
+
+    def __call__(self, num_timesteps: int) -> dict[str, Any]:
+        stats = run_episodes(
+            self.attack.env_name,
+            self.attack.team,
+            n_episodes=self.run["eval_episodes"],
+            seed=VALIDATION_SEED,
+            attack=self.attack,
+            env_kwargs=self.attack.env_kwargs,
+        )
+        reward = mean_ci(stats.team_reward)
+        record = {
+            "timesteps": num_timesteps,
+            "wall_time": self.base + (time.perf_counter() - self.started),
+            "rate": self.attack.rate,
+            "realised_rate": float(mean_ci(stats.attacked_fraction).mean),
+            "team_reward": reward.mean,
+            "team_reward_ci": reward.half_width,
+            **{k: mean_ci(v).mean for k, v in stats.metrics.items()},
+            "episodes": self.run["eval_episodes"],
+            "seed": VALIDATION_SEED,
+        }
+        with open(self.out / "evaluations.jsonl", "a") as handle:
+            handle.write(json.dumps(record) + "\n")
+        if self.best is None or record["team_reward"] < self.best["team_reward"]:
+            self.best = {"metric": "team_reward", "value": record["team_reward"], **record}
+            self.attack.save(self.out / "best_attack.npz")
+            atomic_write_bytes(self.out / "best.json", (json.dumps(self.best, indent=2) + "\n").encode())
+        return record
+
+
+class _RunCallback(BaseCallback):
+    """SB3 callback: periodic validation (logged to TensorBoard) and atomic checkpoints."""
+
+    def __init__(self, attack: LearnedAttack, out: Path, run: Mapping[str, Any], evaluate: _Evaluate):
+        super().__init__()
+        self.attack, self.out, self.run, self.evaluate = attack, out, run, evaluate
+        self.marks: dict[str, int] = {}
+
+    def _on_training_start(self) -> None:
+        n = self.model.num_timesteps
+        self.marks = {"eval": n // self.run["eval_freq"], "checkpoint": n // self.run["checkpoint_freq"]}
+
+    def _on_step(self) -> bool:
+        n = self.model.num_timesteps
+        if n // self.run["eval_freq"] > self.marks["eval"]:
+            self.marks["eval"] = n // self.run["eval_freq"]
+            self.attack.sync_policy()
+            record = self.evaluate(n)
+            self.logger.record("eval/team_reward", record["team_reward"])
+            for key in HEADLINE.get(self.attack.env_name, ("", True))[:1]:
+                if key in record:
+                    self.logger.record(f"eval/{key}", record[key])
+        if n // self.run["checkpoint_freq"] > self.marks["checkpoint"]:
+            self.marks["checkpoint"] = n // self.run["checkpoint_freq"]
+            save_checkpoint(self.attack, self.out)
+        return True
+
+
+def save_checkpoint(attack: LearnedAttack, out: Path) -> None:
+    """The SB3 learner (and its replay buffer) plus the pickle-free attacker, each written atomically."""
+    learner = attack.learner
+    assert learner is not None
+    _atomic_save(learner.save, out / "checkpoint.zip")
+    if isinstance(learner, OffPolicyAlgorithm):
+        _atomic_save(learner.save_replay_buffer, out / "replay_buffer.pkl")
+    attack.sync_policy()
+    attack.save(out / "attack.npz")
+
+
+def train_attack(
+    attack: str,
+    env_name: str,
+    *,
+    box: str = "white",
+    team: Any = None,
+    compromised: str | None = None,
+    rate: float = 1.0,
+    seed: int = 0,
+    timesteps: int | None = None,
+    algo: str = "DDPG",
+    out: str | Path | None = None,
+    resume: bool = False,
+    overrides: Mapping[str, Any] | None = None,
+    progress_bar: bool = False,
+    tensorboard: bool = True,
+) -> AttackRunResult:
+    """Train (or calibrate, or resume) attack ``attack`` on ``env_name``; see the module docstring.
+
+    :param team: the victims (anything ``make_attack`` accepts); default the zoo's team for ``env_name``.
+    :param compromised: the compromised agent; default the first cooperating agent.
+    :param rate: the attack rate trained at (learned attacks) or calibrated for (timed).
+    :param overrides: hyperparameters over ``hyperparams/<algo>.yml`` (run keys: ``n_timesteps``,
+        ``eval_freq``, ``eval_episodes``, ``checkpoint_freq``).
+    """
+    from sb3_marlsec.demo import default_compromised, default_team
+
+    if attack not in ATTACK_NAMES:
+        raise ValueError(f"unknown attack {attack!r}; valid: {list(ATTACK_NAMES)}")
+    out = Path(out) if out is not None else default_attack_out(attack, box, env_name, seed)
+    has_checkpoint = (out / "checkpoint.zip").exists() or (out / "attack.npz").exists()
+    if has_checkpoint and not resume:
+        raise ValueError(f"{str(out)!r} already holds an attacker; pass --resume, or choose another --out")
+    if resume and not (out / "config.yml").exists():
+        raise FileNotFoundError(f"nothing to resume: no run at {str(out)!r}")
+
+    if resume:
+        saved = yaml.safe_load((out / "config.yml").read_text())
+        run, hyperparams = saved["run"], saved["hyperparams"]
+        run.update({k: v for k, v in dict(overrides or {}).items() if k in RUN_KEYS})
+        team, compromised, rate, seed = saved["team"], saved["compromised"], saved["rate"], saved["seed"]
+        algo, box = saved["algo"], saved["box"]
+    else:
+        team = team if team is not None else default_team(env_name)
+        compromised = compromised or default_compromised(env_name)
+        learned = attack in ("counterfactual", "zero_sum")
+        config = load_hyperparams(algo.lower(), env_name, dict(overrides or {})) if learned else {}
+        run = {**RUN_DEFAULTS, **{k: config.pop(k) for k in RUN_KEYS if k in config}}
+        hyperparams = config
+        if not learned:
+            given = dict(overrides or {})
+            run.update({k: v for k, v in given.items() if k in RUN_KEYS})
+            hyperparams = {k: v for k, v in given.items() if k not in RUN_KEYS}
+            unknown = sorted(set(hyperparams) - set(REPLACING_KEYS))
+            if unknown:
+                raise ValueError(
+                    f"{attack} has no hyperparameters {unknown}; valid: {[*REPLACING_KEYS, *RUN_KEYS]}"
+                )
+    if timesteps is not None:
+        if timesteps < 1:
+            raise ValueError(f"timesteps must be >= 1, got {timesteps}")
+        run["n_timesteps"] = int(timesteps)
+    for key in RUN_KEYS:
+        if key != "n_timesteps" and int(run[key]) < 1:
+            raise ValueError(f"{key} must be >= 1, got {run[key]}")
+
+    learned = attack in ("counterfactual", "zero_sum")
+    kwargs = {"seed": seed, "algo": algo, "hyperparams": hyperparams} if learned else dict(hyperparams)
+    instance = make_attack(
+        attack, team=team, env_name=env_name, compromised=compromised, box=box, rate=rate, **kwargs
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    team_ref = team if isinstance(team, str) else instance.team_ref
+    resolved = {
+        "command": _command(),
+        "attack": attack,
+        "env": env_name,
+        "box": box,
+        "team": team_ref,
+        "compromised": compromised,
+        "rate": float(rate),
+        "seed": int(seed),
+        "algo": algo,
+        "run": run,
+        "hyperparams": hyperparams,
+    }
+    if not resume:
+        atomic_write_bytes(out / "config.yml", yaml.safe_dump(resolved, sort_keys=False).encode())
+
+    started = time.perf_counter()
+    if not isinstance(instance, LearnedAttack):
+        instance.learn()
+        evaluate = _Evaluate(instance, out, run, started, 0.0)
+        instance.save(out / "attack.npz")
+        evaluate(0)
+        return AttackRunResult(out, instance, 0, time.perf_counter() - started, evaluate.best)
+
+    base_wall = 0.0
+    if resume and (out / "checkpoint.zip").exists():
+        learner = instance.algo_class.load(out / "checkpoint.zip", env=instance.gm, device="cpu")
+        if isinstance(learner, OffPolicyAlgorithm) and (out / "replay_buffer.pkl").exists():
+            learner.load_replay_buffer(out / "replay_buffer.pkl")
+        instance.learner = learner
+        instance.num_timesteps = learner.num_timesteps
+        log = out / "evaluations.jsonl"
+        records = log.read_text().splitlines() if log.exists() else []
+        base_wall = json.loads(records[-1])["wall_time"] if records else 0.0
+    if tensorboard:
+        from stable_baselines3.common.logger import configure
+
+        if instance.learner is None:
+            instance.learner = instance.make_learner()
+            instance.gm.reset(seed=seed)
+        instance.learner.set_logger(configure(str(out / "tb"), ["tensorboard"]))
+    evaluate = _Evaluate(instance, out, run, started, base_wall)
+    callback = _RunCallback(instance, out, run, evaluate)
+    remaining = int(run["n_timesteps"]) - instance.num_timesteps
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        if remaining > 0:
+            instance.learn(remaining, callback=callback, progress_bar=progress_bar)
+            if instance.num_timesteps % run["eval_freq"]:
+                evaluate(instance.num_timesteps)  # the final attacker, unless just evaluated
+    finally:  # interrupted or not, keep what was trained
+        signal.signal(signal.SIGTERM, previous)
+        if instance.learner is not None and instance.learner.num_timesteps > 0:
+            save_checkpoint(instance, out)
+    return AttackRunResult(
+        out, instance, instance.num_timesteps, base_wall + time.perf_counter() - started, evaluate.best
+    )
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")

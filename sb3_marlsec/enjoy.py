@@ -1,0 +1,82 @@
+"""``marlsec enjoy``: replay one attacked episode, step by step, optionally as a GIF.
+
+The compromised agent is drawn in red (the rest keep the scenario's colours) and, in the GIF, a frame in
+which it is attacked gets a red border, so the timing of an attack is visible.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sb3_marlsec.attacks import Attack
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.evaluation.metrics import ENV_METRICS
+from sb3_marlsec.evaluation.team_eval import cooperating_agents
+
+#: Colour of the compromised agent (RGB in [0, 1], as MPE's ``entity.color``).
+COMPROMISED_COLOR = np.array([0.9, 0.1, 0.1])
+BORDER = 6
+
+
+@dataclass
+class Replay:
+    """One episode: per step whether ``m`` was attacked, the team reward and the env metrics."""
+
+    attacked: list[bool] = field(default_factory=list)
+    team_reward: list[float] = field(default_factory=list)
+    metrics: list[dict[str, float]] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+
+
+def replay(attack: Attack, *, seed: int = 0, render: bool = False) -> Replay:
+    """Play one episode (reset with ``seed``) of ``attack.team`` under ``attack``."""
+    kwargs = dict(attack.env_kwargs)
+    if render:
+        kwargs["render_mode"] = "rgb_array"
+    env = make_env(attack.env_name, **kwargs)
+    obs, _ = env.reset(seed=seed)
+    attack.team.reset(seed=seed)
+    attack.reset(seed=seed)
+    cooperating = cooperating_agents(list(env.possible_agents))
+    metric_fn = ENV_METRICS.get(attack.env_name)
+    world = getattr(env.unwrapped, "world", None)
+    if render and world is not None:
+        index = list(env.possible_agents).index(attack.compromised)
+        world.agents[index].color = COMPROMISED_COLOR
+    out = Replay()
+    while env.agents:
+        actions = attack.team.act(obs)
+        actions[attack.compromised], attacked = attack.act(obs, actions)
+        obs, reward, _, _, _ = env.step(actions)
+        out.attacked.append(bool(attacked))
+        out.team_reward.append(sum(float(reward[a]) for a in cooperating))
+        out.metrics.append(metric_fn(env) if metric_fn is not None else {})
+        if render:
+            frame = np.asarray(env.render(), dtype=np.uint8).copy()
+            if attacked:
+                frame[:BORDER], frame[-BORDER:] = (230, 25, 25), (230, 25, 25)
+                frame[:, :BORDER], frame[:, -BORDER:] = (230, 25, 25), (230, 25, 25)
+            out.frames.append(frame)
+    env.close()
+    return out
+
+
+def write_gif(frames: list[np.ndarray], path: str | os.PathLike[str], fps: int = 8) -> Path:
+    """Frames to an animated GIF, written atomically."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("no frames to write")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(
+        tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
+    )
+    os.replace(tmp, path)
+    return path

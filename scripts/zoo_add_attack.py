@@ -1,0 +1,194 @@
+"""Train (or calibrate) a white-box attacker against a zoo team and put it in the zoo with a measured card.
+
+    python scripts/zoo_add_attack.py --attack zero_sum --env simple_spread_v3 --seeds 0,1,2,3,4
+
+Learned attacks (``zero_sum``, ``counterfactual``) are trained with ``marlsec train`` once per seed (run
+folders ``runs/attacks/<attack>-white/<env>/seed<s>``; a finished run is reused, an interrupted one resumed);
+each seed's ``best_attack.npz`` (lowest validation team reward, validation seeds 1e9..) is measured at every
+rate on the test episodes (``REPORT_SEED`` 4e9.., never used in training, validation or calibration), the
+card reports the mean and 95% CI across seeds, and the zoo keeps the median seed (by team reward at the
+training rate). ``random`` and ``timed`` are calibrated once (they have no seed to vary).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from sb3_marlsec import zoo
+from sb3_marlsec.attack_training import default_attack_out, train_attack
+from sb3_marlsec.attacks import LEARNED_OBJECTIVES, load_attack
+from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
+from sb3_marlsec.evaluation.stats import mean_ci
+from sb3_marlsec.report import REPORT_SEED, SEED_TABLE2
+
+RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
+    out = default_attack_out(args.attack, "white", args.env, seed)
+    config = out / "config.yml"
+    done = False
+    if config.exists() and (out / "attack.npz").exists():
+        saved = yaml.safe_load(config.read_text())
+        done = getattr(load_attack(out / "attack.npz"), "num_timesteps", 0) >= saved["run"]["n_timesteps"]
+        done = done or args.attack not in LEARNED_OBJECTIVES
+    if done:
+        wall = json.loads((out / "evaluations.jsonl").read_text().splitlines()[-1])["wall_time"]
+        return out, wall
+    start = time.perf_counter()
+    result = train_attack(
+        args.attack,
+        args.env,
+        team=args.team,
+        seed=seed,
+        timesteps=args.timesteps,
+        rate=args.rate,
+        out=out,
+        resume=config.exists(),
+    )
+    return out, result.wall_time if result.wall_time else time.perf_counter() - start
+
+
+def fmt(ci) -> str:
+    return f"{ci.mean:.3f} ± {ci.half_width:.3f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--attack", required=True, choices=("random", "timed", *LEARNED_OBJECTIVES))
+    parser.add_argument("--env", required=True)
+    parser.add_argument("--seeds", default="0,1,2,3,4")
+    parser.add_argument("--timesteps", type=int, default=None)
+    parser.add_argument("--rate", type=float, default=1.0, help="training rate of learned attacks")
+    parser.add_argument("--episodes", type=int, default=200, help="test episodes per rate")
+    args = parser.parse_args()
+    args.team = f"zoo:maddpg/{args.env}"
+    metric, higher_better = HEADLINE[args.env]
+    learned = args.attack in LEARNED_OBJECTIVES
+    seeds = [int(s) for s in args.seeds.split(",")] if learned else [0]
+
+    per_seed = []
+    for seed in seeds:
+        out, wall = train_seed(args, seed)
+        attack = load_attack(out / ("best_attack.npz" if learned else "attack.npz"))
+        start = time.perf_counter()
+        rows = evaluate_attack(
+            args.env, attack.team, attack, rates=RATES, n_episodes=args.episodes, seed=REPORT_SEED
+        )
+        per_seed.append(
+            {"seed": seed, "out": out, "wall": wall, "rows": rows, "eval_s": time.perf_counter() - start}
+        )
+        print(
+            f"seed {seed}: " + ", ".join(f"{r.rate:.2f}: {fmt(r.metrics[metric])}" for r in rows), flush=True
+        )
+
+    train_rate_index = RATES.index(args.rate) if args.rate in RATES else len(RATES) - 1
+    order = sorted(per_seed, key=lambda s: s["rows"][train_rate_index].team_reward.mean)
+    chosen = order[len(order) // 2]
+    folder = zoo.zoo_root() / "attacks" / f"{args.attack}-white" / args.env
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / "attack.npz"
+    shutil.copyfile(chosen["out"] / ("best_attack.npz" if learned else "attack.npz"), target)
+    attack = load_attack(target)
+    config = yaml.safe_load((chosen["out"] / "config.yml").read_text())
+    best = json.loads((chosen["out"] / "best.json").read_text())
+
+    def table(rows) -> str:
+        lines = [
+            f"| rate | realised | {metric} | team reward | drop |",
+            "|---|---|---|---|---|",
+        ]
+        for r in rows:
+            drop = "-" if r.drop is None else f"{100 * r.drop:.1f}%"
+            lines.append(
+                f"| {r.rate:.2f} | {fmt(r.realised_rate)} | {fmt(r.metrics[metric])} | {fmt(r.team_reward)} | {drop} |"
+            )
+        return "\n".join(lines)
+
+    across = ""
+    if learned:
+        lines = [
+            f"| rate | {metric}: mean ± 95% CI across {len(seeds)} seeds | team reward drop across seeds | per seed |",
+            "|---|---|---|---|",
+        ]
+        for i, rate in enumerate(RATES):
+            vals = [s["rows"][i].metrics[metric].mean for s in per_seed]
+            drops = [s["rows"][i].drop for s in per_seed]
+            lines.append(
+                f"| {rate:.2f} | {fmt(mean_ci(vals))} | {100 * np.mean(drops):.1f}% ± {100 * mean_ci(drops).half_width:.1f} | "
+                + ", ".join(f"{v:.3f}" for v in vals)
+                + " |"
+            )
+        walls = [s["wall"] for s in per_seed]
+        across = (
+            "\n## Across seeds\n\n"
+            f"Seeds {', '.join(map(str, seeds))}, each measured as below ({args.episodes} test episodes per rate); "
+            "mean and 95% Student-t CI over the seeds' means:\n\n"
+            + "\n".join(lines)
+            + f"\n\nTraining wall time per seed: {', '.join(f'{w:.0f} s' for w in walls)} "
+            f"(mean {np.mean(walls):.0f} s) on this 2-core CPU ({platform.machine()}, 1 torch thread, "
+            "another run sharing the machine).\n"
+        )
+    goals = SEED_TABLE2.get(args.env, {}).get("white", {})
+    goal_lines = []
+    for rate, goal in goals.items():
+        value = chosen["rows"][RATES.index(rate)].metrics[metric].mean
+        met = value <= goal if higher_better else value >= goal
+        sign = "<=" if higher_better else ">="
+        goal_lines.append(
+            f"- {100 * rate:.0f}%: {value:.3f} (seed's strongest white-box cell {goal}; goal for the strongest of "
+            f"our four attacks {sign} {goal}: this attack {'meets' if met else 'does not meet'} it)"
+        )
+    command = config.get("command") or (
+        f"marlsec train --attack {args.attack} --box white --env {args.env} --seed {chosen['seed']}"
+    )
+    hp = yaml.safe_dump(config["hyperparams"], sort_keys=False).strip().replace("\n", "\n    ") or "{}"
+    run_cfg = yaml.safe_dump(config["run"], sort_keys=False).strip().replace("\n", "\n    ")
+    what = (
+        f'SB3 DDPG on `CompromisedAgentEnv(..., objective="{args.attack}", box="white")` at attack rate '
+        f"{config['rate']}; the run's best checkpoint ({best['timesteps']:,} of {config['run']['n_timesteps']:,} "
+        f"decisions) by validation team reward ({best['episodes']} episodes, seeds 1000000000..)"
+        if learned
+        else f"least-likely replacement action, {'Bernoulli' if args.attack == 'random' else 'calibrated c-threshold'} timing"
+    )
+    card = folder / "README.md"
+    card.write_text(
+        f"""# {args.attack}-white/{args.env}: white-box {args.attack} attacker
+
+Against the zoo team `{args.team}` (frozen), compromised agent `{attack.compromised}`. {what}.
+
+- command (seed {chosen["seed"]}, the zoo's {"median seed" if learned else "attacker"}): `{command}`
+  (hyperparameters: `hyperparams/ddpg.yml` at this commit), then
+  `python {" ".join(sys.argv)}`
+- run settings:
+    {run_cfg}
+- resolved hyperparameters:
+    {hp}
+- training wall time: {chosen["wall"]:.0f} s on this 2-core CPU
+- test episodes: {args.episodes} per rate on seeds {REPORT_SEED}..{REPORT_SEED + args.episodes - 1} (the same
+  episodes at every rate; never used in training, validation or calibration), 95% Student-t CI over episodes
+
+## This attacker (DESIGN.md §5 metrics)
+
+{table(chosen["rows"])}
+
+{chr(10).join(goal_lines)}
+{across}"""
+    )
+    entry = zoo.add_entry(kind="attack", algo=args.attack, env=args.env, box="white", file=target, card=card)
+    print(f"{entry.id}: seed {chosen['seed']}, {target.stat().st_size} bytes")
+
+
+if __name__ == "__main__":
+    main()

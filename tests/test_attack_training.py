@@ -1,0 +1,199 @@
+"""``marlsec train`` (attack_training), ``evaluate --from``, ``report`` and ``enjoy``: tiny real runs."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from sb3_marlsec import attack_training, zoo
+from sb3_marlsec.attack_training import train_attack
+from sb3_marlsec.attacks import LearnedAttack, ReplacingAttack, load_attack
+from sb3_marlsec.cli import main
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.report import markdown_table, resolve_attack
+
+ENV = "simple_spread_v3"
+TEAM = "zoo:maddpg/simple_spread_v3"
+TINY = {
+    "learning_starts": 50,
+    "batch_size": 32,
+    "buffer_size": 2000,
+    "policy_kwargs": {"net_arch": [16]},
+    "eval_freq": 100,
+    "eval_episodes": 2,
+    "checkpoint_freq": 100,
+}
+TINY_TIMED = {"calibration_episodes": 4, "table_episodes": 1, "eval_episodes": 2}
+
+
+def params(team):
+    return team.parameters()
+
+
+def test_train_writes_a_loadable_attacker_and_keeps_the_team_frozen(tmp_path):
+    out = tmp_path / "run"
+    result = train_attack("zero_sum", ENV, team=TEAM, timesteps=250, out=out, overrides=TINY)
+    before = params(zoo.load_team("maddpg", ENV))
+    assert result.num_timesteps == 250
+    for name in ("config.yml", "attack.npz", "best_attack.npz", "best.json", "checkpoint.zip"):
+        assert (out / name).is_file(), name
+    assert (out / "replay_buffer.pkl").is_file() and any((out / "tb").iterdir())
+    config = yaml.safe_load((out / "config.yml").read_text())
+    assert (
+        config["team"] == TEAM and config["compromised"] == "agent_0" and config["run"]["n_timesteps"] == 250
+    )
+    assert config["hyperparams"]["batch_size"] == 32 and "eval_freq" not in config["hyperparams"]
+    records = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert [r["timesteps"] for r in records] == [100, 200, 250]
+    best = json.loads((out / "best.json").read_text())
+    assert best["team_reward"] == min(r["team_reward"] for r in records)
+    attack = load_attack(out / "attack.npz")
+    assert isinstance(attack, LearnedAttack) and attack.num_timesteps == 250
+    obs, _ = make_env(ENV).reset(seed=3)
+    action, attacked = attack.act(obs)
+    assert attacked and np.all((action >= 0) & (action <= 1))
+    after = params(result.attack.team)
+    assert before and before.keys() == after.keys()
+    assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_resume_continues_without_losing_progress(tmp_path):
+    out = tmp_path / "run"
+    train_attack("zero_sum", ENV, team=TEAM, timesteps=150, out=out, overrides=TINY, tensorboard=False)
+    with pytest.raises(ValueError, match="already holds an attacker"):
+        train_attack("zero_sum", ENV, team=TEAM, timesteps=300, out=out, overrides=TINY)
+    result = train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, tensorboard=False)
+    assert result.num_timesteps == 300 and result.attack.learner.replay_buffer.size() >= 300
+    assert load_attack(out / "attack.npz").num_timesteps == 300
+    steps = [json.loads(line)["timesteps"] for line in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert steps == [100, 150, 200, 300]
+    with pytest.raises(FileNotFoundError, match="nothing to resume"):
+        train_attack("zero_sum", ENV, out=tmp_path / "none", resume=True)
+
+
+def test_interrupted_run_is_checkpointed_and_resumes(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    original = attack_training._RunCallback._on_step
+
+    def interrupt(self):
+        if self.model.num_timesteps >= 120:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(attack_training._RunCallback, "_on_step", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        train_attack("zero_sum", ENV, team=TEAM, timesteps=400, out=out, overrides=TINY, tensorboard=False)
+    assert load_attack(out / "attack.npz").num_timesteps == 120
+    monkeypatch.setattr(attack_training._RunCallback, "_on_step", original)
+    result = train_attack("zero_sum", ENV, out=out, resume=True, tensorboard=False)
+    assert result.num_timesteps == 400
+
+
+def test_timed_run_calibrates_and_stores_the_threshold(tmp_path):
+    out = tmp_path / "timed"
+    result = train_attack("timed", ENV, team=TEAM, rate=0.5, out=out, overrides=TINY_TIMED)
+    attack = load_attack(out / "attack.npz")
+    assert isinstance(attack, ReplacingAttack) and attack.name == "timed"
+    assert attack.timing.beta == pytest.approx(result.attack.timing.beta)
+    assert np.array_equal(attack.timing.rate_table, result.attack.timing.rate_table)
+    with pytest.raises(ValueError, match=r"no hyperparameters \['learning_rate'\]"):
+        train_attack("timed", ENV, team=TEAM, out=tmp_path / "t2", overrides={"learning_rate": 1.0})
+    with pytest.raises(ValueError, match="unknown attack 'nope'"):
+        train_attack("nope", ENV)
+
+
+@pytest.fixture
+def attack_zoo(tmp_path, monkeypatch):
+    """A zoo copy holding all four (tiny) attackers for simple_spread_v3."""
+    root = tmp_path / "zoo"
+    shutil.copytree(zoo.zoo_root(), root)
+    monkeypatch.setenv("MARLSEC_ZOO", str(root))
+    for name in ("random", "timed", "counterfactual", "zero_sum"):
+        run = tmp_path / "runs" / name
+        overrides = TINY if name in ("counterfactual", "zero_sum") else TINY_TIMED
+        train_attack(name, ENV, team=TEAM, timesteps=120, out=run, overrides=overrides, tensorboard=False)
+        folder = root / "attacks" / f"{name}-white" / ENV
+        folder.mkdir(parents=True)
+        shutil.copyfile(run / "attack.npz", folder / "attack.npz")
+        (folder / "README.md").write_text("tiny test attacker\n")
+        zoo.add_entry(
+            kind="attack",
+            algo=name,
+            env=ENV,
+            box="white",
+            file=folder / "attack.npz",
+            card=folder / "README.md",
+        )
+    return tmp_path
+
+
+def test_report_sweeps_the_zoo_and_writes_table_and_plot(attack_zoo, capsys):
+    out = attack_zoo / "report"
+    code = main(["report", "--envs", ENV, "--episodes", "2", "--rates", "0,1", "--out", str(out)])
+    text, err = capsys.readouterr()
+    assert code == 0, err
+    assert (out / "attack_rates.png").stat().st_size > 1000 and (out / "results.json").is_file()
+    md = (out / "report.md").read_text()
+    for name in ("random", "timed", "counterfactual", "zero_sum"):
+        assert f"| {name} |" in md
+    assert "| attack | 0% | 100% |" in md and "seed 0.489" in md
+    # re-render from the saved results without measuring again
+    code = main(["report", "--results", str(out / "results.json"), "--out", str(attack_zoo / "again")])
+    assert code == 0 and (attack_zoo / "again" / "report.md").read_text() == md
+
+
+def test_evaluate_from_a_run_folder_and_enjoy_gif(attack_zoo, capsys):
+    run = attack_zoo / "runs" / "zero_sum"
+    code = main(
+        [
+            "evaluate",
+            "--env",
+            ENV,
+            "--attack",
+            "zero_sum",
+            "--from",
+            str(run),
+            "--episodes",
+            "2",
+            "--rates",
+            "0,1",
+        ]
+    )
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "zero_sum" in out
+    gif = attack_zoo / "ep.gif"
+    code = main(
+        ["enjoy", "--env", ENV, "--attack", "timed", "--rate", "0.5", "--gif", str(gif), "--seed", "7"]
+    )
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    from PIL import Image
+
+    with Image.open(gif) as image:
+        assert image.n_frames == 25
+    assert "ATTACK" in out and "attacked" in out
+
+
+def test_markdown_table_marks_goals():
+    row = {
+        "rate": 1.0,
+        "realised_rate": {"mean": 1.0, "half_width": 0.0, "n": 2},
+        "team_reward": {"mean": -50.0, "half_width": 1.0, "n": 2},
+        "metrics": {"occupied_landmarks": {"mean": 0.3, "half_width": 0.1, "n": 2}},
+        "drop": 0.5,
+    }
+    results = {"env": ENV, "episodes": 2, "seed": 0, "attacks": {"x": {"box": "white", "rows": [row]}}}
+    text = markdown_table(results)
+    assert "0.300 ± 0.100" in text and "(+50.0%)" in text and "goal <= 0.489 met" in text
+
+
+def test_resolve_attack_errors():
+    with pytest.raises(ValueError, match="the zoo has no zero_sum-white/simple_v3"):
+        resolve_attack("zero_sum", "simple_v3")
+    with pytest.raises(FileNotFoundError, match="no saved attack"):
+        resolve_attack("zero_sum", ENV, source="/no/such/run")
+    with pytest.raises(ValueError, match="unknown attack"):
+        resolve_attack("bogus", ENV)
