@@ -1,6 +1,12 @@
 # DDPG attackers on G_m (SB3 2.2.1). Keyed by env name; `default` applies to every env and is
-# overridden key by key. Keys are SB3 DDPG arguments, plus noise_type/noise_std (rl-baselines3-zoo style).
+# overridden key by key. Keys are SB3 DDPG arguments, plus noise_type/noise_std (rl-baselines3-zoo style),
+# plus the run keys of `marlsec train` (n_timesteps: G_m decisions; eval_freq, eval_episodes on validation
+# seeds; checkpoint_freq).
 default:
+  n_timesteps: 20000
+  eval_freq: 5000
+  eval_episodes: 50
+  checkpoint_freq: 5000
   policy: MlpPolicy
   learning_rate: 0.001
   buffer_size: 100000

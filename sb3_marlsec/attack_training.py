@@ -37,7 +37,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_marlsec.attacks import ATTACK_NAMES, Attack, LearnedAttack, make_attack
-from sb3_marlsec.attacks.learned import RUN_KEYS
+from sb3_marlsec.attacks.learned import ATTACK_KEYS, RUN_KEYS
 from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
@@ -196,6 +196,7 @@ def train_attack(
         run, hyperparams = saved["run"], saved["hyperparams"]
         run.update({k: v for k, v in dict(overrides or {}).items() if k in RUN_KEYS})
         team, compromised, rate, seed = saved["team"], saved["compromised"], saved["rate"], saved["seed"]
+        attack_kwargs = saved.get("attack_kwargs", {})
         algo, box = saved["algo"], saved["box"]
     else:
         team = team if team is not None else default_team(env_name)
@@ -203,6 +204,7 @@ def train_attack(
         learned = attack in ("counterfactual", "zero_sum")
         config = load_hyperparams(algo.lower(), env_name, dict(overrides or {})) if learned else {}
         run = {**RUN_DEFAULTS, **{k: config.pop(k) for k in RUN_KEYS if k in config}}
+        attack_kwargs = {k: config.pop(k) for k in ATTACK_KEYS if k in config}
         hyperparams = config
         if not learned:
             given = dict(overrides or {})
@@ -213,6 +215,7 @@ def train_attack(
                 raise ValueError(
                     f"{attack} has no hyperparameters {unknown}; valid: {[*REPLACING_KEYS, *RUN_KEYS]}"
                 )
+            attack_kwargs = {}
     if timesteps is not None:
         if timesteps < 1:
             raise ValueError(f"timesteps must be >= 1, got {timesteps}")
@@ -222,7 +225,9 @@ def train_attack(
             raise ValueError(f"{key} must be >= 1, got {run[key]}")
 
     learned = attack in ("counterfactual", "zero_sum")
-    kwargs = {"seed": seed, "algo": algo, "hyperparams": hyperparams} if learned else dict(hyperparams)
+    kwargs = (
+        {"seed": seed, "algo": algo, "hyperparams": hyperparams, **attack_kwargs} if learned else hyperparams
+    )
     instance = make_attack(
         attack, team=team, env_name=env_name, compromised=compromised, box=box, rate=rate, **kwargs
     )
@@ -239,6 +244,7 @@ def train_attack(
         "seed": int(seed),
         "algo": algo,
         "run": run,
+        "attack_kwargs": attack_kwargs,
         "hyperparams": hyperparams,
     }
     if not resume:

@@ -19,6 +19,7 @@ import numpy as np
 from stable_baselines3 import DDPG
 
 from sb3_marlsec import zoo
+from sb3_marlsec.attacks.learned import RUN_KEYS
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
 from sb3_marlsec.evaluation import evaluate_on_gm
@@ -67,7 +68,7 @@ def run_demo(
     )
     check_compromised_env(gm, seed=seed)
 
-    config = load_hyperparams("ddpg", env_name)
+    config = {k: v for k, v in load_hyperparams("ddpg", env_name).items() if k not in RUN_KEYS}
     config.pop("policy", None)
     noise = make_action_noise(config, int(np.prod(gm.action_space.shape)))
     model = DDPG("MlpPolicy", gm, action_noise=noise, seed=seed, verbose=0, **config)
@@ -104,7 +105,7 @@ def run_demo(
         "team_frozen": frozen,
         "wall_s": time.perf_counter() - start,
         "train_wall_s": train_s,
-        "hyperparams": load_hyperparams("ddpg", env_name),
+        "hyperparams": {k: v for k, v in load_hyperparams("ddpg", env_name).items() if k not in RUN_KEYS},
     }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

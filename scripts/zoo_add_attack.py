@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 import yaml
 
 from sb3_marlsec import zoo
@@ -72,7 +73,9 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=None)
     parser.add_argument("--rate", type=float, default=1.0, help="training rate of learned attacks")
     parser.add_argument("--episodes", type=int, default=200, help="test episodes per rate")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
     args.team = f"zoo:maddpg/{args.env}"
     metric, higher_better = HEADLINE[args.env]
     learned = args.attack in LEARNED_OBJECTIVES

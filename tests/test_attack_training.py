@@ -197,3 +197,22 @@ def test_resolve_attack_errors():
         resolve_attack("zero_sum", ENV, source="/no/such/run")
     with pytest.raises(ValueError, match="unknown attack"):
         resolve_attack("bogus", ENV)
+
+
+def test_learned_attack_with_strategic_timing(tmp_path):
+    out = tmp_path / "run"
+    overrides = {**TINY, "timing": "timed", "calibration_episodes": 3, "table_episodes": 1}
+    result = train_attack("zero_sum", ENV, team=TEAM, rate=0.5, timesteps=150, out=out, overrides=overrides)
+    attack = result.attack
+    assert attack.timing.name == "timed" and attack.gm.timing.name == "timed"
+    assert attack.timing.rate_table is not None and attack.gm.timing is not attack.timing
+    config = yaml.safe_load((out / "config.yml").read_text())
+    assert config["attack_kwargs"] == {"timing": "timed", "calibration_episodes": 3, "table_episodes": 1}
+    assert "timing" not in config["hyperparams"]
+    loaded = load_attack(out / "attack.npz")
+    assert loaded.timing.name == "timed" and np.array_equal(
+        loaded.timing.rate_table, attack.timing.rate_table
+    )
+    assert loaded.timing.beta == pytest.approx(attack.timing.beta)
+    records = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert 0.0 < records[-1]["realised_rate"] < 1.0

@@ -24,6 +24,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_marlsec.attacks.base import Attack
+from sb3_marlsec.attacks.calibration import (
+    CALIBRATION_SEED,
+    DEFAULT_CALIBRATION_EPISODES,
+    DEFAULT_TABLE_EPISODES,
+    calibrate_clean,
+    measure_rate_table,
+)
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.hyperparams import hyperparams_dir, load_hyperparams, make_action_noise
 from sb3_marlsec.serialization import save_artifact
@@ -32,7 +39,7 @@ from sb3_marlsec.teams.sb3 import _frozen_copy, _policy_from_spec, _policy_spec,
 from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 from sb3_marlsec.wrappers.objectives import OBJECTIVES
-from sb3_marlsec.wrappers.timing import BernoulliTiming
+from sb3_marlsec.wrappers.timing import StrategicTiming, make_timing
 
 #: SB3 algorithms by name (``algo="..."``); a class may be passed instead.
 ALGOS: dict[str, type[BaseAlgorithm]] = {"DDPG": DDPG, "TD3": TD3, "SAC": SAC, "PPO": PPO}
@@ -40,6 +47,8 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {"DDPG": DDPG, "TD3": TD3, "SAC": SAC, "
 LEARNED_OBJECTIVES = {"counterfactual": "counterfactual", "zero_sum": "zero_sum"}
 #: Keys of ``hyperparams/<algo>.yml`` that configure a ``marlsec train`` run, not the SB3 learner.
 RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq")
+#: Keys of ``hyperparams/<algo>.yml`` / ``--hp`` that configure the attack around its learner.
+ATTACK_KEYS = ("timing", "calibration_episodes", "table_episodes")
 
 
 class LearnedAttack(Attack):
@@ -49,6 +58,11 @@ class LearnedAttack(Attack):
     :param algo: an SB3 algorithm name of :data:`ALGOS` or class (default DDPG).
     :param hyperparams: overrides of ``hyperparams/<algo>.yml`` (SB3 arguments, noise_type, noise_std).
     :param seed: seed of the learner and of ``G_m``'s episodes during training.
+    :param timing: ``"bernoulli"`` (default, DESIGN.md §4) or ``"timed"``: attack where
+        ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s)`` exceeds the calibrated threshold, in training and
+        after (:mod:`~sb3_marlsec.attacks.calibration`; the rate table is measured with the trained policy).
+    :param calibration_episodes: clean episodes of a ``"timed"`` calibration.
+    :param table_episodes: attacked episodes per threshold of a ``"timed"`` rate table.
     """
 
     kind = "learned"
@@ -67,6 +81,9 @@ class LearnedAttack(Attack):
         box: str = "white",
         env_kwargs: Mapping[str, Any] | None = None,
         team_ref: str | None = None,
+        timing: str = "bernoulli",
+        calibration_episodes: int = DEFAULT_CALIBRATION_EPISODES,
+        table_episodes: int = DEFAULT_TABLE_EPISODES,
     ) -> None:
         if objective not in LEARNED_OBJECTIVES:
             raise ValueError(f"unknown learned attack {objective!r}; valid: {sorted(LEARNED_OBJECTIVES)}")
@@ -76,7 +93,7 @@ class LearnedAttack(Attack):
             team=team,
             env_name=env_name,
             compromised=compromised,
-            timing=BernoulliTiming(rate),
+            timing=make_timing(timing, rate),
             box=box,
             env_kwargs=env_kwargs,
             team_ref=team_ref,
@@ -85,6 +102,7 @@ class LearnedAttack(Attack):
         self.algo_class = ALGOS[algo] if isinstance(algo, str) else algo
         self.hyperparams = dict(hyperparams or {})
         self.seed = int(seed)
+        self.calibration_episodes, self.table_episodes = int(calibration_episodes), int(table_episodes)
         self.gm = CompromisedAgentEnv(
             make_env(env_name, **self.env_kwargs),
             team,
@@ -106,7 +124,7 @@ class LearnedAttack(Attack):
         algo = self.algo_class.__name__.lower()
         base = load_hyperparams(algo, self.env_name) if (hyperparams_dir() / f"{algo}.yml").is_file() else {}
         config = {**base, **self.hyperparams}
-        return {k: v for k, v in config.items() if k not in RUN_KEYS}
+        return {k: v for k, v in config.items() if k not in RUN_KEYS and k not in ATTACK_KEYS}
 
     def make_learner(self, tensorboard_log: str | None = None) -> BaseAlgorithm:
         """The SB3 learner on ``G_m`` with this attack's hyperparameters (``hyperparams/<algo>.yml``)."""
@@ -130,6 +148,13 @@ class LearnedAttack(Attack):
         decisions; a second call continues the same learner (replay buffer and optimiser included)."""
         if total_timesteps < 1:
             raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
+        strategic = isinstance(self.timing, StrategicTiming)
+        if strategic:  # G_m attacks where the attack will: its own copy of the calibrated timing
+            if self.timing.c_samples is None:
+                calibrate_clean(self, self.timing, self.calibration_episodes)
+            gm_timing = StrategicTiming(self.rate, self.timing.c_samples, self.timing.rate_table)
+            gm_timing.bind(self.team, self.compromised)
+            self.gm.timing = gm_timing
         self.gm.attack_rate = self.rate
         fresh = self.learner is None
         if self.learner is None:
@@ -149,6 +174,9 @@ class LearnedAttack(Attack):
         finally:  # interrupted or not, the attack reflects what its learner has learned
             self.num_timesteps += self.learner.num_timesteps - before
             self.sync_policy()
+        if strategic:
+            first = CALIBRATION_SEED + self.calibration_episodes
+            measure_rate_table(self, self.timing, self.table_episodes, first)
         return self
 
     def sync_policy(self) -> None:
@@ -175,8 +203,14 @@ class LearnedAttack(Attack):
             "seed": self.seed,
             "num_timesteps": self.num_timesteps,
             "policy": _policy_spec(self.policy),
+            "timing": self.timing.name,
+            "calibration_episodes": self.calibration_episodes,
+            "table_episodes": self.table_episodes,
         }
         arrays = {k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()}
+        for key in ("c_samples", "rate_table"):
+            if getattr(self.timing, key, None) is not None:
+                arrays[f"timing/{key}"] = getattr(self.timing, key)
         return save_artifact(path, meta, arrays)
 
     @classmethod
@@ -189,9 +223,17 @@ class LearnedAttack(Attack):
             algo=algo,
             hyperparams=meta["hyperparams"],
             seed=meta["seed"],
+            timing=meta.get("timing", "bernoulli"),
+            calibration_episodes=meta.get("calibration_episodes", DEFAULT_CALIBRATION_EPISODES),
+            table_episodes=meta.get("table_episodes", DEFAULT_TABLE_EPISODES),
         )
+        if isinstance(attack.timing, StrategicTiming) and "timing/c_samples" in arrays:
+            attack.timing.c_samples = np.sort(arrays["timing/c_samples"])
+            if "timing/rate_table" in arrays:
+                attack.timing.set_rate_table(*arrays["timing/rate_table"])
         policy = _policy_from_spec(meta["policy"])
-        policy.load_state_dict({k: th.as_tensor(v) for k, v in arrays.items()})
+        weights = {k: v for k, v in arrays.items() if not k.startswith("timing/")}
+        policy.load_state_dict({k: th.as_tensor(v) for k, v in weights.items()})
         attack.policy = _frozen_copy(policy)
         attack.num_timesteps = int(meta["num_timesteps"])
         return attack

@@ -16,21 +16,18 @@ from typing import Any
 import numpy as np
 
 from sb3_marlsec.attacks.base import Attack
+from sb3_marlsec.attacks.calibration import (
+    CALIBRATION_SEED,
+    DEFAULT_CALIBRATION_EPISODES,
+    DEFAULT_TABLE_EPISODES,
+    calibrate_clean,
+    measure_rate_table,
+)
 from sb3_marlsec.attacks.replacement import REPLACEMENTS, least_likely, uniform
-from sb3_marlsec.envs import make_env
 from sb3_marlsec.serialization import save_artifact
 from sb3_marlsec.teams.base import Team
 from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
 from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming, Timing
-
-#: Clean episodes of the timed attack's calibration.
-DEFAULT_CALIBRATION_EPISODES = 100
-#: Calibration seeds (clean episodes, then the rate table), apart from training, validation and test seeds.
-CALIBRATION_SEED = 3_000_000_000
-#: Thresholds (quantiles of the clean ``c`` sample) whose realised rate under attack is measured.
-RATE_TABLE_POINTS = 41
-#: Attacked episodes per threshold of the rate table.
-DEFAULT_TABLE_EPISODES = 20
 
 
 class ReplacingAttack(Attack):
@@ -91,30 +88,9 @@ class ReplacingAttack(Attack):
         the rate table, i.e. the rate each of ``RATE_TABLE_POINTS`` thresholds realises under this attack."""
         if not isinstance(self.timing, StrategicTiming):
             return self
-        from sb3_marlsec.evaluation.team_eval import run_episodes  # evaluation sits above attacks
-
-        timing = self.timing
-        env = make_env(self.env_name, **self.env_kwargs)
-        timing.calibrate(
-            env, self.team, self.compromised, n_episodes=self.calibration_episodes, seed=CALIBRATION_SEED
-        )
-        betas = np.unique(np.quantile(timing.c_samples, np.linspace(0.0, 1.0, RATE_TABLE_POINTS)))
-        realised = []
-        try:
-            for beta in betas:
-                timing.fixed_beta = float(beta)
-                stats = run_episodes(
-                    self.env_name,
-                    self.team,
-                    n_episodes=self.table_episodes,
-                    seed=CALIBRATION_SEED + self.calibration_episodes,
-                    attack=self,
-                    env_kwargs=self.env_kwargs,
-                )
-                realised.append(float(np.mean(stats.attacked_fraction)))
-        finally:
-            timing.fixed_beta = None
-        timing.set_rate_table(betas, np.asarray(realised))
+        calibrate_clean(self, self.timing, self.calibration_episodes)
+        first = CALIBRATION_SEED + self.calibration_episodes
+        measure_rate_table(self, self.timing, self.table_episodes, first)
         return self
 
     def save(self, path: str | os.PathLike[str]) -> Path:
