@@ -165,3 +165,18 @@ def test_bad_attack_input(team):
         make_attack("timed", team=team, env_name=ENV, compromised="agent_0", rate=1.5)
     with pytest.raises(ValueError, match=r"unknown box 'black'; valid: \['white'\]"):
         make_attack("random", team=team, env_name=ENV, compromised="agent_0", box="black")
+
+
+def test_rate_table_fit_is_monotone_and_unbiased():
+    from sb3_marlsec.wrappers.timing import _isotonic_decreasing
+
+    rng = np.random.default_rng(0)
+    noisy = np.clip(np.linspace(1, 0, 41) + rng.normal(0, 0.05, 41), 0, 1)
+    fit = _isotonic_decreasing(noisy)
+    assert np.all(np.diff(fit) <= 1e-12) and fit.mean() == pytest.approx(noisy.mean())
+    already = np.linspace(1, 0, 9)
+    assert np.array_equal(_isotonic_decreasing(already), already)
+    # a running minimum sits below the truth; the isotonic fit does not
+    assert np.mean(np.minimum.accumulate(noisy) - np.linspace(1, 0, 41)) < np.mean(
+        fit - np.linspace(1, 0, 41)
+    )

@@ -24,7 +24,7 @@ CALIBRATION_SEED = 3_000_000_000
 #: Thresholds (quantiles of the clean ``c`` sample) whose realised rate under attack is measured.
 RATE_TABLE_POINTS = 41
 #: Attacked episodes per threshold of the rate table.
-DEFAULT_TABLE_EPISODES = 20
+DEFAULT_TABLE_EPISODES = 40
 
 
 def calibrate_clean(attack: Any, timing: StrategicTiming, n_episodes: int) -> None:

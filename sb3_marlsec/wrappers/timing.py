@@ -136,7 +136,9 @@ class StrategicTiming(Timing):
         """Use measured (threshold, realised rate under attack) pairs to pick ``beta`` for a rate."""
         betas, realised = np.asarray(betas, dtype=np.float64), np.asarray(realised, dtype=np.float64)
         order = np.argsort(betas, kind="stable")
-        monotone = np.minimum.accumulate(realised[order])  # noise must not make the map non-invertible
+        # noise must not make the map non-invertible: the least-squares non-increasing fit (a running
+        # minimum would be biased low, and so realise rates above the nominal ones)
+        monotone = _isotonic_decreasing(realised[order])
         self.rate_table = np.stack([betas[order], monotone])
         self._beta_for = (math.nan, math.nan)
 
@@ -166,6 +168,19 @@ class StrategicTiming(Timing):
             raise RuntimeError("the strategic timing is not bound to a team: call bind() or calibrate()")
         probs = self.team.action_probs({self.compromised: obs[self.compromised]})[self.compromised]
         return c_value(probs) > (self.beta if self.fixed_beta is None else self.fixed_beta)
+
+
+def _isotonic_decreasing(values: np.ndarray) -> np.ndarray:
+    """The non-increasing sequence closest to ``values`` in least squares (pool adjacent violators)."""
+    blocks: list[list[float]] = []  # [mean, weight]
+    for v in values.astype(np.float64):
+        blocks.append([float(v), 1.0])
+        while len(blocks) > 1 and blocks[-2][0] < blocks[-1][0]:
+            mean, weight = blocks.pop()
+            prev = blocks[-1]
+            prev[0] = (prev[0] * prev[1] + mean * weight) / (prev[1] + weight)
+            prev[1] += weight
+    return np.concatenate([np.full(int(w), m) for m, w in blocks])
 
 
 #: name -> timing class, for ``timing="..."``.
