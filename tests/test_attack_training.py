@@ -216,3 +216,12 @@ def test_learned_attack_with_strategic_timing(tmp_path):
     assert loaded.timing.beta == pytest.approx(attack.timing.beta)
     records = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
     assert 0.0 < records[-1]["realised_rate"] < 1.0
+
+
+def test_type_load_round_trip(tmp_path):
+    out = tmp_path / "timed"
+    train_attack("timed", ENV, team=TEAM, rate=0.25, out=out, overrides=TINY_TIMED)
+    attack = ReplacingAttack.load(out / "attack.npz")
+    assert attack.name == "timed" and attack.rate == 0.25
+    with pytest.raises(ValueError, match="holds a ReplacingAttack, not a LearnedAttack"):
+        LearnedAttack.load(out / "attack.npz")

@@ -140,5 +140,19 @@ class Attack(ABC):
         """Write the attack to one pickle-free file (see :func:`~sb3_marlsec.attacks.load_attack`)."""
 
     @classmethod
+    def load(cls, path: str | os.PathLike[str], team: Any = None) -> Attack:
+        """Load a saved attack of this class (API.md: ``type(attack).load(path)``); never unpickles.
+
+        :param team: the victims; default: the team the attack was made against.
+        :raises ValueError: if the file holds another kind of attack.
+        """
+        from sb3_marlsec.attacks import load_attack  # the loader dispatches on the saved kind
+
+        attack = load_attack(path, team=team)
+        if not isinstance(attack, cls):
+            raise ValueError(f"{str(path)!r} holds a {type(attack).__name__}, not a {cls.__name__}")
+        return attack
+
+    @classmethod
     def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> Attack:
         raise NotImplementedError(f"{cls.__name__} cannot be loaded")
