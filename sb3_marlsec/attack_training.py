@@ -66,8 +66,18 @@ def default_attack_out(attack: str, box: str, env_name: str, seed: int) -> Path:
     return Path("runs") / "attacks" / f"{attack}-{box}" / env_name / f"seed{seed}"
 
 
-def _command() -> str | None:
-    return " ".join(["marlsec", *(shlex.quote(a) for a in sys.argv[1:])]) if sys.argv[1:] else None
+def train_command(
+    attack: str, env_name: str, box: str, seed: int, rate: float, team: Any, overrides: Mapping[str, Any]
+) -> str:
+    """The ``marlsec train`` command line that makes this run (recorded in ``config.yml`` and the cards)."""
+    parts = ["marlsec", "train", "--attack", attack, "--box", box, "--env", env_name, "--seed", str(seed)]
+    if rate != 1.0:
+        parts += ["--rate", str(rate)]
+    if isinstance(team, str):
+        parts += ["--team", team]
+    if overrides:
+        parts += ["--hp", *(f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in overrides.items())]
+    return " ".join(shlex.quote(part) for part in parts)
 
 
 def _atomic_save(save: Any, path: Path) -> None:
@@ -224,17 +234,21 @@ def train_attack(
         if key != "n_timesteps" and int(run[key]) < 1:
             raise ValueError(f"{key} must be >= 1, got {run[key]}")
 
+    given_overrides = dict(overrides or {})
+    if timesteps is not None:
+        given_overrides["n_timesteps"] = int(timesteps)
     learned = attack in ("counterfactual", "zero_sum")
-    kwargs = (
-        {"seed": seed, "algo": algo, "hyperparams": hyperparams, **attack_kwargs} if learned else hyperparams
-    )
+    kwargs = dict(hyperparams)
+    if learned:
+        kwargs = {"seed": seed, "algo": algo, "hyperparams": hyperparams, **attack_kwargs}
     instance = make_attack(
         attack, team=team, env_name=env_name, compromised=compromised, box=box, rate=rate, **kwargs
     )
     out.mkdir(parents=True, exist_ok=True)
     team_ref = team if isinstance(team, str) else instance.team_ref
     resolved = {
-        "command": _command(),
+        "command": train_command(attack, env_name, box, seed, rate, team_ref, given_overrides),
+        "argv": sys.argv,
         "attack": attack,
         "env": env_name,
         "box": box,
