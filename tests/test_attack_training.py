@@ -115,7 +115,7 @@ def attack_zoo(tmp_path, monkeypatch):
         overrides = TINY if name in ("counterfactual", "zero_sum") else TINY_TIMED
         train_attack(name, ENV, team=TEAM, timesteps=120, out=run, overrides=overrides, tensorboard=False)
         folder = root / "attacks" / f"{name}-white" / ENV
-        folder.mkdir(parents=True)
+        folder.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(run / "attack.npz", folder / "attack.npz")
         (folder / "README.md").write_text("tiny test attacker\n")
         zoo.add_entry(
