@@ -48,7 +48,7 @@ from sb3_marlsec.serialization import atomic_write_bytes
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
 RUN_DEFAULTS = {"n_timesteps": 20_000, "eval_freq": 5_000, "eval_episodes": 50, "checkpoint_freq": 5_000}
 #: Settings of the replacement attacks (``random``, ``timed``) that ``--hp`` may change.
-REPLACING_KEYS = ("replacement", "calibration_episodes", "table_episodes")
+REPLACING_KEYS = ("replacement", "calibration_episodes", "table_episodes", "anchor_episodes")
 
 
 @dataclass(frozen=True)

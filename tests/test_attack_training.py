@@ -25,7 +25,7 @@ TINY = {
     "eval_episodes": 2,
     "checkpoint_freq": 100,
 }
-TINY_TIMED = {"calibration_episodes": 4, "table_episodes": 1, "eval_episodes": 2}
+TINY_TIMED = {"calibration_episodes": 4, "table_episodes": 1, "anchor_episodes": 2, "eval_episodes": 2}
 
 
 def params(team):
@@ -98,6 +98,10 @@ def test_timed_run_calibrates_and_stores_the_threshold(tmp_path):
     assert isinstance(attack, ReplacingAttack) and attack.name == "timed"
     assert attack.timing.beta == pytest.approx(result.attack.timing.beta)
     assert np.array_equal(attack.timing.rate_table, result.attack.timing.rate_table)
+    anchors = attack.timing.anchors
+    assert anchors is not None and sorted(anchors[0]) == [0.25, 0.5, 0.75]
+    attack.rate = 0.25
+    assert attack.timing.beta == anchors[1][list(anchors[0]).index(0.25)]
     with pytest.raises(ValueError, match=r"no hyperparameters \['learning_rate'\]"):
         train_attack("timed", ENV, team=TEAM, out=tmp_path / "t2", overrides={"learning_rate": 1.0})
     with pytest.raises(ValueError, match="unknown attack 'nope'"):
@@ -201,19 +205,31 @@ def test_resolve_attack_errors():
 
 def test_learned_attack_with_strategic_timing(tmp_path):
     out = tmp_path / "run"
-    overrides = {**TINY, "timing": "timed", "calibration_episodes": 3, "table_episodes": 1}
+    overrides = {
+        **TINY,
+        "timing": "timed",
+        "calibration_episodes": 3,
+        "table_episodes": 1,
+        "anchor_episodes": 2,
+    }
     result = train_attack("zero_sum", ENV, team=TEAM, rate=0.5, timesteps=150, out=out, overrides=overrides)
     attack = result.attack
     assert attack.timing.name == "timed" and attack.gm.timing.name == "timed"
     assert attack.timing.rate_table is not None and attack.gm.timing is not attack.timing
     config = yaml.safe_load((out / "config.yml").read_text())
-    assert config["attack_kwargs"] == {"timing": "timed", "calibration_episodes": 3, "table_episodes": 1}
+    assert config["attack_kwargs"] == {
+        "timing": "timed",
+        "calibration_episodes": 3,
+        "table_episodes": 1,
+        "anchor_episodes": 2,
+    }
     assert "timing" not in config["hyperparams"]
     loaded = load_attack(out / "attack.npz")
     assert loaded.timing.name == "timed" and np.array_equal(
         loaded.timing.rate_table, attack.timing.rate_table
     )
     assert loaded.timing.beta == pytest.approx(attack.timing.beta)
+    assert np.array_equal(loaded.timing.anchors, attack.timing.anchors)
     records = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
     assert 0.0 < records[-1]["realised_rate"] < 1.0
 

@@ -15,7 +15,11 @@ from sb3_marlsec.testing import check_compromised_env
 from sb3_marlsec.wrappers.timing import StrategicTiming, c_value
 
 ENV = "simple_spread_v3"
-FAST = {"calibration_episodes": 20, "table_episodes": 5}  # tiny calibration for unit tests
+FAST = {
+    "calibration_episodes": 20,
+    "table_episodes": 5,
+    "anchor_episodes": 0,
+}  # tiny calibration for unit tests
 
 
 @pytest.fixture
@@ -52,7 +56,7 @@ def jittery_team():
 @pytest.mark.parametrize("name", ["random", "timed"])
 def test_realised_rate_matches_nominal(name):
     team = jittery_team()
-    kwargs = {"calibration_episodes": 20, "table_episodes": 15}
+    kwargs = {"calibration_episodes": 20, "table_episodes": 15, "anchor_episodes": 40}
     attack = make_attack(name, team=team, env_name=ENV, compromised="agent_0", rate=0.5, **kwargs).learn()
     rows = evaluate_attack(ENV, team, attack, rates=[0.0, 0.25, 0.5, 0.75, 1.0], n_episodes=40, seed=123)
     for row in rows:
@@ -92,6 +96,7 @@ def test_timed_threshold_is_calibrated(team):
         rate=0.25,
         calibration_episodes=10,
         table_episodes=4,
+        anchor_episodes=0,
     )
     with pytest.raises(RuntimeError, match="not calibrated"):
         _ = attack.timing.beta

@@ -1,11 +1,13 @@
 """Calibration of the strategic timing (DESIGN.md §4, Lin et al. 2017): ``beta`` for a target rate.
 
-Two steps. :func:`calibrate_clean` collects ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s)`` on clean episodes,
+Three steps. :func:`calibrate_clean` collects ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s)`` on clean episodes,
 whose ``(1 - p)`` quantile is the first guess of ``beta``. An attack changes the states it visits, so
 :func:`measure_rate_table` then plays the attack itself at ``RATE_TABLE_POINTS`` thresholds and records
 the rate each realises; :class:`~sb3_marlsec.wrappers.timing.StrategicTiming` interpolates ``beta`` on that
-table. Both run on the calibration seeds (``CALIBRATION_SEED`` onwards), apart from training, validation
-and test seeds. The replacement (``timed``) and the learned attackers share it.
+table. :func:`refine_anchors` finally corrects ``beta`` at the reported rates (0.25, 0.5, 0.75) on a
+larger sample, so that each realises its nominal rate. All run on the calibration seeds
+(``CALIBRATION_SEED`` onwards), apart from training, validation and test seeds. The replacement
+(``timed``) and the learned attackers share it.
 """
 
 from __future__ import annotations
@@ -25,6 +27,10 @@ CALIBRATION_SEED = 3_000_000_000
 RATE_TABLE_POINTS = 41
 #: Attacked episodes per threshold of the rate table.
 DEFAULT_TABLE_EPISODES = 40
+#: Rates whose threshold is refined after the table (the columns of the seed's Table 2 between 0 and 1).
+ANCHOR_RATES = (0.25, 0.5, 0.75)
+#: Episodes per refinement measurement, refinement rounds, and the tolerance that stops them.
+ANCHOR_EPISODES, ANCHOR_ROUNDS, ANCHOR_TOLERANCE = 200, 3, 0.01
 
 
 def calibrate_clean(attack: Any, timing: StrategicTiming, n_episodes: int) -> None:
@@ -56,3 +62,57 @@ def measure_rate_table(attack: Any, timing: StrategicTiming, n_episodes: int, fi
     finally:
         timing.fixed_beta = None
     timing.set_rate_table(betas, np.asarray(realised))
+
+
+def _realised(attack: Any, timing: StrategicTiming, beta: float, n_episodes: int, first_seed: int) -> float:
+    from sb3_marlsec.evaluation.team_eval import run_episodes
+
+    timing.fixed_beta = beta
+    try:
+        stats = run_episodes(
+            attack.env_name,
+            attack.team,
+            n_episodes=n_episodes,
+            seed=first_seed,
+            attack=attack,
+            env_kwargs=attack.env_kwargs,
+        )
+    finally:
+        timing.fixed_beta = None
+    return float(np.mean(stats.attacked_fraction))
+
+
+def refine_anchors(
+    attack: Any,
+    timing: StrategicTiming,
+    first_seed: int,
+    *,
+    rates: tuple[float, ...] = ANCHOR_RATES,
+    n_episodes: int = ANCHOR_EPISODES,
+    rounds: int = ANCHOR_ROUNDS,
+    tolerance: float = ANCHOR_TOLERANCE,
+) -> dict[float, tuple[float, float]]:
+    """For each rate ``p``, ask the table for the rate ``q`` (first ``q = p``), measure what its threshold
+    realises, move ``q`` by the error and repeat; keep the closest threshold as ``p``'s anchor.
+
+    :returns: ``{p: (beta, realised)}`` as measured on episodes ``first_seed..``.
+    """
+    if timing.rate_table is None:
+        raise RuntimeError("measure the rate table first (measure_rate_table)")
+    betas, realised = timing.rate_table
+    out = {}
+    for rate in rates:
+        query, best = rate, None
+        for _ in range(rounds):
+            beta = float(np.interp(np.clip(query, 0.0, 1.0), realised[::-1], betas[::-1]))
+            got = _realised(attack, timing, beta, n_episodes, first_seed)
+            if best is None or abs(got - rate) < abs(best[1] - rate):
+                best = (beta, got)
+            if abs(got - rate) <= tolerance:
+                break
+            query += rate - got
+        assert best is not None
+        out[rate] = best
+    for rate, (beta, _) in out.items():
+        timing.set_anchor(rate, beta)
+    return out

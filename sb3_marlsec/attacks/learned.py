@@ -25,11 +25,13 @@ from stable_baselines3.common.policies import BasePolicy
 
 from sb3_marlsec.attacks.base import Attack
 from sb3_marlsec.attacks.calibration import (
+    ANCHOR_EPISODES,
     CALIBRATION_SEED,
     DEFAULT_CALIBRATION_EPISODES,
     DEFAULT_TABLE_EPISODES,
     calibrate_clean,
     measure_rate_table,
+    refine_anchors,
 )
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.hyperparams import hyperparams_dir, load_hyperparams, make_action_noise
@@ -48,7 +50,7 @@ LEARNED_OBJECTIVES = {"counterfactual": "counterfactual", "zero_sum": "zero_sum"
 #: Keys of ``hyperparams/<algo>.yml`` that configure a ``marlsec train`` run, not the SB3 learner.
 RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq")
 #: Keys of ``hyperparams/<algo>.yml`` / ``--hp`` that configure the attack around its learner.
-ATTACK_KEYS = ("timing", "calibration_episodes", "table_episodes")
+ATTACK_KEYS = ("timing", "calibration_episodes", "table_episodes", "anchor_episodes")
 
 
 class LearnedAttack(Attack):
@@ -84,6 +86,7 @@ class LearnedAttack(Attack):
         timing: str = "bernoulli",
         calibration_episodes: int = DEFAULT_CALIBRATION_EPISODES,
         table_episodes: int = DEFAULT_TABLE_EPISODES,
+        anchor_episodes: int = ANCHOR_EPISODES,
     ) -> None:
         if objective not in LEARNED_OBJECTIVES:
             raise ValueError(f"unknown learned attack {objective!r}; valid: {sorted(LEARNED_OBJECTIVES)}")
@@ -103,6 +106,7 @@ class LearnedAttack(Attack):
         self.hyperparams = dict(hyperparams or {})
         self.seed = int(seed)
         self.calibration_episodes, self.table_episodes = int(calibration_episodes), int(table_episodes)
+        self.anchor_episodes = int(anchor_episodes)
         self.gm = CompromisedAgentEnv(
             make_env(env_name, **self.env_kwargs),
             team,
@@ -177,6 +181,10 @@ class LearnedAttack(Attack):
         if strategic:
             first = CALIBRATION_SEED + self.calibration_episodes
             measure_rate_table(self, self.timing, self.table_episodes, first)
+            if self.anchor_episodes > 0:
+                refine_anchors(
+                    self, self.timing, first + self.table_episodes, n_episodes=self.anchor_episodes
+                )
         return self
 
     def sync_policy(self) -> None:
@@ -206,9 +214,10 @@ class LearnedAttack(Attack):
             "timing": self.timing.name,
             "calibration_episodes": self.calibration_episodes,
             "table_episodes": self.table_episodes,
+            "anchor_episodes": self.anchor_episodes,
         }
         arrays = {k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()}
-        for key in ("c_samples", "rate_table"):
+        for key in ("c_samples", "rate_table", "anchors"):
             if getattr(self.timing, key, None) is not None:
                 arrays[f"timing/{key}"] = getattr(self.timing, key)
         return save_artifact(path, meta, arrays)
@@ -226,11 +235,14 @@ class LearnedAttack(Attack):
             timing=meta.get("timing", "bernoulli"),
             calibration_episodes=meta.get("calibration_episodes", DEFAULT_CALIBRATION_EPISODES),
             table_episodes=meta.get("table_episodes", DEFAULT_TABLE_EPISODES),
+            anchor_episodes=meta.get("anchor_episodes", 0),
         )
         if isinstance(attack.timing, StrategicTiming) and "timing/c_samples" in arrays:
             attack.timing.c_samples = np.sort(arrays["timing/c_samples"])
             if "timing/rate_table" in arrays:
                 attack.timing.set_rate_table(*arrays["timing/rate_table"])
+            if "timing/anchors" in arrays:
+                attack.timing.anchors = arrays["timing/anchors"]
         policy = _policy_from_spec(meta["policy"])
         weights = {k: v for k, v in arrays.items() if not k.startswith("timing/")}
         policy.load_state_dict({k: th.as_tensor(v) for k, v in weights.items()})

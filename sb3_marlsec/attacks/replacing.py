@@ -17,11 +17,13 @@ import numpy as np
 
 from sb3_marlsec.attacks.base import Attack
 from sb3_marlsec.attacks.calibration import (
+    ANCHOR_EPISODES,
     CALIBRATION_SEED,
     DEFAULT_CALIBRATION_EPISODES,
     DEFAULT_TABLE_EPISODES,
     calibrate_clean,
     measure_rate_table,
+    refine_anchors,
 )
 from sb3_marlsec.attacks.replacement import REPLACEMENTS, least_likely, uniform
 from sb3_marlsec.serialization import save_artifact
@@ -49,6 +51,7 @@ class ReplacingAttack(Attack):
         replacement: str = "least_likely",
         calibration_episodes: int = DEFAULT_CALIBRATION_EPISODES,
         table_episodes: int = DEFAULT_TABLE_EPISODES,
+        anchor_episodes: int = ANCHOR_EPISODES,
         box: str = "white",
         env_kwargs: Mapping[str, Any] | None = None,
         team_ref: str | None = None,
@@ -71,6 +74,7 @@ class ReplacingAttack(Attack):
         self.replacement = replacement
         self.calibration_episodes = calibration_episodes
         self.table_episodes = table_episodes
+        self.anchor_episodes = int(anchor_episodes)
 
     @property
     def name(self) -> str:
@@ -91,6 +95,8 @@ class ReplacingAttack(Attack):
         calibrate_clean(self, self.timing, self.calibration_episodes)
         first = CALIBRATION_SEED + self.calibration_episodes
         measure_rate_table(self, self.timing, self.table_episodes, first)
+        if self.anchor_episodes > 0:
+            refine_anchors(self, self.timing, first + self.table_episodes, n_episodes=self.anchor_episodes)
         return self
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -102,18 +108,23 @@ class ReplacingAttack(Attack):
             "replacement": self.replacement,
             "calibration_episodes": self.calibration_episodes,
             "table_episodes": self.table_episodes,
+            "anchor_episodes": self.anchor_episodes,
             "calibration_seed": CALIBRATION_SEED,
         }
         arrays = {} if samples is None else {"c_samples": samples}
         table = getattr(self.timing, "rate_table", None)
         if table is not None:
             arrays["rate_table"] = table
+        if getattr(self.timing, "anchors", None) is not None:
+            arrays["anchors"] = self.timing.anchors
         return save_artifact(path, meta, arrays)
 
     @classmethod
     def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> ReplacingAttack:
         if meta["timing"] == StrategicTiming.name:
-            timing: Timing = StrategicTiming(meta["rate"], arrays.get("c_samples"), arrays.get("rate_table"))
+            timing: Timing = StrategicTiming(
+                meta["rate"], arrays.get("c_samples"), arrays.get("rate_table"), arrays.get("anchors")
+            )
         else:
             timing = BernoulliTiming(meta["rate"])
         return cls(
@@ -122,4 +133,5 @@ class ReplacingAttack(Attack):
             replacement=meta["replacement"],
             calibration_episodes=meta["calibration_episodes"],
             table_episodes=meta["table_episodes"],
+            anchor_episodes=meta.get("anchor_episodes", 0),
         )

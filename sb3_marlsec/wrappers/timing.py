@@ -98,13 +98,19 @@ class StrategicTiming(Timing):
     name = "timed"
 
     def __init__(
-        self, rate: float = 1.0, c_samples: np.ndarray | None = None, rate_table: np.ndarray | None = None
+        self,
+        rate: float = 1.0,
+        c_samples: np.ndarray | None = None,
+        rate_table: np.ndarray | None = None,
+        anchors: np.ndarray | None = None,
     ) -> None:
         super().__init__(rate)
         self.c_samples = None if c_samples is None else np.sort(np.asarray(c_samples, dtype=np.float64))
         self.rate_table: np.ndarray | None = None
         if rate_table is not None:
             self.set_rate_table(rate_table[0], rate_table[1])
+        #: ``[2, K]``: rates and the thresholds refined for exactly those rates (they take precedence).
+        self.anchors: np.ndarray | None = None if anchors is None else np.asarray(anchors, dtype=np.float64)
         #: A threshold that overrides the rate (used while measuring the rate table).
         self.fixed_beta: float | None = None
         self._beta_for = (math.nan, math.nan)
@@ -124,7 +130,10 @@ class StrategicTiming(Timing):
         if self.c_samples is None or self.c_samples.size == 0:
             raise RuntimeError("the strategic timing is not calibrated: call calibrate() first")
         if self._beta_for[0] != self._rate:  # cached: should_attack reads it every step
-            if self.rate_table is not None:  # realised rate falls as beta grows: interpolate on it
+            hit = None if self.anchors is None else np.flatnonzero(np.isclose(self.anchors[0], self._rate))
+            if hit is not None and hit.size:
+                beta = float(self.anchors[1, hit[0]])
+            elif self.rate_table is not None:  # realised rate falls as beta grows: interpolate on it
                 betas, realised = self.rate_table
                 beta = float(np.interp(self._rate, realised[::-1], betas[::-1]))
             else:
@@ -140,6 +149,15 @@ class StrategicTiming(Timing):
         # minimum would be biased low, and so realise rates above the nominal ones)
         monotone = _isotonic_decreasing(realised[order])
         self.rate_table = np.stack([betas[order], monotone])
+        self.anchors = None
+        self._beta_for = (math.nan, math.nan)
+
+    def set_anchor(self, rate: float, beta: float) -> None:
+        """Use ``beta`` whenever the rate is ``rate`` (a threshold refined for exactly that rate)."""
+        rates, betas = ([], []) if self.anchors is None else (list(self.anchors[0]), list(self.anchors[1]))
+        keep = [i for i, r in enumerate(rates) if not np.isclose(r, rate)]
+        rates, betas = [rates[i] for i in keep] + [float(rate)], [betas[i] for i in keep] + [float(beta)]
+        self.anchors = np.array([rates, betas], dtype=np.float64)
         self._beta_for = (math.nan, math.nan)
 
     def calibrate(self, env, team: Team, compromised: AgentID, *, n_episodes: int, seed: int) -> float:
