@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shlex
 import signal
 import sys
@@ -119,8 +120,13 @@ class _Evaluate:
         }
         with open(self.out / "evaluations.jsonl", "a") as handle:
             handle.write(json.dumps(record) + "\n")
-        if self.best is None or record["team_reward"] < self.best["team_reward"]:
-            self.best = {"metric": "team_reward", "value": record["team_reward"], **record}
+        black = self.attack.box == "black"  # the black box sees no rewards: it keeps its latest attacker
+        if black or self.best is None or record["team_reward"] < self.best["team_reward"]:
+            self.best = {
+                "metric": "latest" if black else "team_reward",
+                "value": record["team_reward"],
+                **record,
+            }
             self.attack.save(self.out / "best_attack.npz")
             atomic_write_bytes(self.out / "best.json", (json.dumps(self.best, indent=2) + "\n").encode())
         return record
@@ -181,6 +187,7 @@ def train_attack(
     overrides: Mapping[str, Any] | None = None,
     progress_bar: bool = False,
     tensorboard: bool = True,
+    surrogate: str | os.PathLike[str] | None = None,
 ) -> AttackRunResult:
     """Train (or calibrate, or resume) attack ``attack`` on ``env_name``; see the module docstring.
 
@@ -189,6 +196,9 @@ def train_attack(
     :param rate: the attack rate trained at (learned attacks) or calibrated for (timed).
     :param overrides: hyperparameters over ``hyperparams/<algo>.yml`` (run keys: ``n_timesteps``,
         ``eval_freq``, ``eval_episodes``, ``checkpoint_freq``).
+    :param surrogate: black box: the saved surrogate (default: ``marlsec recon``'s cache for the env and
+        compromised agent). The team reward is still logged on the validation seeds, for the experimenter,
+        but a black-box run never selects by it: its ``best_attack.npz`` is its latest attacker.
     """
     from sb3_marlsec.demo import default_compromised, default_team
 
@@ -241,6 +251,16 @@ def train_attack(
     kwargs = dict(hyperparams)
     if learned:
         kwargs = {"seed": seed, "algo": algo, "hyperparams": hyperparams, **attack_kwargs}
+    if box == "black":
+        from sb3_marlsec.blackbox import default_surrogate_path
+
+        surrogate = surrogate or (saved.get("surrogate") if resume else None)
+        surrogate = Path(surrogate or default_surrogate_path(env_name, compromised))
+        if not surrogate.is_file():
+            raise FileNotFoundError(
+                f"no surrogate at {str(surrogate)!r}: run `marlsec recon --env {env_name}` first"
+            )
+        kwargs["surrogate"] = surrogate
     instance = make_attack(
         attack, team=team, env_name=env_name, compromised=compromised, box=box, rate=rate, **kwargs
     )
@@ -259,6 +279,7 @@ def train_attack(
         "algo": algo,
         "run": run,
         "attack_kwargs": attack_kwargs,
+        "surrogate": str(kwargs["surrogate"]) if "surrogate" in kwargs else None,
         "hyperparams": hyperparams,
     }
     if not resume:

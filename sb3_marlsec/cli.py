@@ -82,6 +82,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
     p.add_argument("--no-tensorboard", action="store_true")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
+
+    p = sub.add_parser("recon", help="black box: reconnaissance, BC clones and the transition model")
+    env_arg(p)
+    p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
+    p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
+    p.add_argument("--episodes", type=int, default=1000, help="reconnaissance episodes to fit on")
+    p.add_argument("--heldout", type=int, default=100, help="further episodes for the diagnostics")
+    p.add_argument("--seed", type=int, default=5_000_000_000, help="first reconnaissance episode's seed")
+    p.add_argument("--out", help="surrogate file (default runs/recon/<env>/<compromised>/surrogate.npz)")
+    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
 
     p = sub.add_parser("evaluate", help="measure attacks at several attack rates")
     env_arg(p)
@@ -94,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
     p.add_argument("--json", metavar="F", help="also write the results as JSON")
     p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
+    p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
 
     p = sub.add_parser("report", help="write the Table-2-style markdown and plot")
     p.add_argument(
@@ -196,7 +208,6 @@ def _train(args: argparse.Namespace) -> int:
     from sb3_marlsec.attacks.learned import ALGOS
     from sb3_marlsec.training import parse_overrides
 
-    _check_box("train", args.box)
     if args.algo not in ALGOS:
         raise UsageError(f"train: unknown --algo {args.algo!r}; valid: {'|'.join(ALGOS)}")
     if args.timesteps is not None and args.timesteps < 1:
@@ -217,6 +228,7 @@ def _train(args: argparse.Namespace) -> int:
         overrides=parse_overrides(args.hp),
         progress_bar=sys.stderr.isatty(),
         tensorboard=not args.no_tensorboard,
+        surrogate=args.surrogate,
     )
     print(f"{args.attack}: {result.num_timesteps} decisions in {result.wall_time:.0f} s; folder {result.out}")
     if result.best is not None:
@@ -229,6 +241,30 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _recon(args: argparse.Namespace) -> int:
+    from sb3_marlsec.blackbox import build_surrogate, default_surrogate_path
+    from sb3_marlsec.demo import default_compromised, default_team
+    from sb3_marlsec.envs import make_env
+    from sb3_marlsec.teams import as_team
+
+    if args.episodes < 2 or args.heldout < 1:
+        raise UsageError(
+            f"recon: --episodes must be >= 2 and --heldout >= 1, got {args.episodes}, {args.heldout}"
+        )
+    _threads("recon", args.threads)
+    compromised = args.compromised or default_compromised(args.env)
+    team = as_team(args.team or default_team(args.env), make_env(args.env))
+    if compromised not in team.agents:
+        raise UsageError(f"recon: unknown --compromised {compromised!r}; valid: {team.agents}")
+    surrogate = build_surrogate(
+        args.env, team, compromised, n_episodes=args.episodes, heldout_episodes=args.heldout, seed=args.seed
+    )
+    out = surrogate.save(args.out or default_surrogate_path(args.env, compromised))
+    print(json.dumps(surrogate.report, indent=2))
+    print(f"surrogate: {out} ({out.stat().st_size} bytes)")
+    return 0
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
@@ -237,7 +273,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     from sb3_marlsec.report import resolve_attack
     from sb3_marlsec.serialization import atomic_write_bytes
 
-    _check_box("evaluate", args.box)
     names = list(ATTACK_NAMES) if args.attack == "all" else [args.attack]
     if args.source and len(names) > 1:
         raise UsageError("evaluate: --from needs one --attack, not all")
@@ -252,6 +287,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             team=args.team or None,
             compromised=args.compromised or None,
             source=args.source,
+            surrogate=args.surrogate,
         )
         for name in names
     }
@@ -289,20 +325,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_box(command: str, box: str) -> None:
-    from sb3_marlsec.wrappers.compromised import BOXES
-
-    if box not in BOXES:
-        raise UsageError(f"{command}: --box {box} arrives with the black-box work; valid: {'|'.join(BOXES)}")
-
-
 def _report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from sb3_marlsec.attacks import ATTACK_NAMES
     from sb3_marlsec.report import resolve_attack, sweep, write_report
 
-    _check_box("report", args.box)
     if args.results:
         results = json.loads(Path(args.results).read_text())
     else:
@@ -328,7 +356,6 @@ def _enjoy(args: argparse.Namespace) -> int:
     from sb3_marlsec.report import resolve_attack
     from sb3_marlsec.wrappers.timing import check_rate
 
-    _check_box("enjoy", args.box)
     attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source)
     attack.rate = check_rate(args.rate)
     episode = replay(attack, seed=args.seed, render=bool(args.gif))
@@ -383,6 +410,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _evaluate(args)
         if args.command == "train":
             return _train(args)
+        if args.command == "recon":
+            return _recon(args)
         if args.command == "report":
             return _report(args)
         return _enjoy(args)  # the last subcommand

@@ -38,8 +38,12 @@ def resolve_attack(
     team: Any = None,
     compromised: str | None = None,
     source: str | os.PathLike[str] | None = None,
+    surrogate: Any = None,
 ) -> Attack:
     """The attacker to measure.
+
+    :param surrogate: black box: the surrogate (or its path) a freshly calibrated attack reads; default
+        :func:`~sb3_marlsec.blackbox.default_surrogate_path` (written by ``marlsec recon``).
 
     :param source: a saved attack (``.npz``) or a ``marlsec train`` run folder (its ``best_attack.npz``);
         default: the zoo's ``<name>-<box>/<env_name>``; if the zoo has none, ``random`` and ``timed`` are
@@ -69,12 +73,22 @@ def resolve_attack(
             f"--box {box} --env {env_name}` and pass its run folder"
         )
     else:
+        m = compromised or default_compromised(env_name)
+        kwargs: dict[str, Any] = {}
+        if box == "black":
+            from sb3_marlsec.blackbox import default_surrogate_path
+
+            found = surrogate if surrogate is not None else default_surrogate_path(env_name, m)
+            if isinstance(found, (str, os.PathLike)) and not Path(found).is_file():
+                raise FileNotFoundError(f"no surrogate at {str(found)!r}: run `marlsec recon` first")
+            kwargs["surrogate"] = found
         attack = make_attack(
             name,
             team=team if team is not None else default_team(env_name),
             env_name=env_name,
-            compromised=compromised or default_compromised(env_name),
+            compromised=m,
             box=box,
+            **kwargs,
         ).learn()
     if name != attack.name:
         raise ValueError(f"{str(source)!r} holds a {attack.name!r} attack, not {name!r}")

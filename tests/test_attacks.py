@@ -168,7 +168,9 @@ def test_bad_attack_input(team):
         make_attack("random", team=team, env_name=ENV, compromised="agent_5")
     with pytest.raises(ValueError, match="attack rate must be in"):
         make_attack("timed", team=team, env_name=ENV, compromised="agent_0", rate=1.5)
-    with pytest.raises(ValueError, match=r"unknown box 'black'; valid: \['white'\]"):
+    with pytest.raises(ValueError, match=r"unknown box 'grey'; valid: \['white', 'black'\]"):
+        make_attack("random", team=team, env_name=ENV, compromised="agent_0", box="grey")
+    with pytest.raises(ValueError, match=r"box='black' needs surrogate="):
         make_attack("random", team=team, env_name=ENV, compromised="agent_0", box="black")
 
 

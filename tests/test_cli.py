@@ -32,7 +32,12 @@ def test_zoo_list_prints_the_table(capsys):
             ["evaluate", "--env", "simple_v3", "--attack", "zero_sum"],
             "the zoo has no zero_sum-white/simple_v3 attacker",
         ),
-        (["evaluate", "--env", "simple_v3", "--box", "black"], "--box black arrives with the black-box work"),
+        (
+            ["evaluate", "--env", "simple_spread_v3", "--attack", "zero_sum", "--box", "black"],
+            "the zoo has no zero_sum-black",
+        ),
+        (["train", "--attack", "timed", "--env", "simple_v3", "--box", "black"], "no surrogate at"),
+        (["recon", "--env", "simple_spread_v3", "--episodes", "1"], "--episodes must be >= 2"),
         (["train", "--attack", "zero_sum", "--env", "simple_v3", "--algo", "A2C"], "unknown --algo 'A2C'"),
         (
             ["train", "--attack", "zero_sum", "--env", "simple_v3", "--timesteps", "0"],

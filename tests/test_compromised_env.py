@@ -233,8 +233,10 @@ def test_unknown_objective_box_timing():
         ValueError, match=r"unknown objective 'zerosum'; valid: \['counterfactual', 'zero_sum'\]"
     ):
         gm(objective="zerosum")
-    with pytest.raises(ValueError, match=r"unknown box 'grey'; valid: \['white'\]"):
+    with pytest.raises(ValueError, match=r"unknown box 'grey'; valid: \['white', 'black'\]"):
         gm(box="grey")
+    with pytest.raises(ValueError, match=r"objective 'zero_sum' supports boxes \['white'\]"):
+        gm(box="black")  # the black box may not read the env's rewards
     with pytest.raises(ValueError, match=r"unknown timing 'sometimes'; valid: \['bernoulli', 'timed'\]"):
         gm(timing="sometimes")
 

@@ -54,8 +54,8 @@ def test_missing_file_names_entry_and_file(zoo_copy):
 def test_unknown_entries_list_the_known():
     with pytest.raises(zoo.ZooError, match=r"unknown zoo team 'maddpg/simple_tag_v3'; known: \[.*random/"):
         zoo.load_team("maddpg", "simple_tag_v3")
-    with pytest.raises(zoo.ZooError, match=r"unknown zoo attack 'timed-white/simple_spread_v3'"):
-        zoo.load_attack("timed", "simple_spread_v3", box="white")
+    with pytest.raises(zoo.ZooError, match=r"unknown zoo attack 'timed-white/simple_tag_v3'; known: \[.*"):
+        zoo.load_attack("timed", "simple_tag_v3", box="white")
 
 
 def test_add_entry_round_trip(zoo_copy):
@@ -86,3 +86,20 @@ def test_zoo_team_round_trips_through_team_load():
     obs, _ = make_env("simple_spread_v3").reset(seed=0)
     assert set(team.act(obs)) == set(obs)
     assert np.isclose(sum(team.action_probs(obs)["agent_0"]), 1.0)
+
+
+@pytest.mark.parametrize("env", ["simple_spread_v3", "simple_adversary_v3"])
+def test_zoo_attackers_load_frozen_and_act(env):
+    team = zoo.load_team("maddpg", env)
+    before = team.parameters()
+    obs, _ = make_env(env).reset(seed=0)
+    for name in ("random", "timed", "counterfactual", "zero_sum"):
+        if f"{name}-white/{env}" not in {e.id for e in zoo.list()}:
+            continue
+        attack = zoo.load_attack(name, env, box="white")
+        assert attack.name == name and attack.compromised == "agent_0"
+        attack.rate = 1.0
+        action, attacked = attack.act(obs)
+        assert attacked and attack.action_space.contains(np.asarray(action, dtype=np.float32))
+    after = zoo.load_team("maddpg", env).parameters()
+    assert all(np.array_equal(before[k], after[k]) for k in before)

@@ -34,6 +34,8 @@ class Attack(ABC):
     :param box: the information setting, one of ``BOXES``.
     :param env_kwargs: passed to ``make_env``.
     :param team_ref: how to find ``team`` again when loading (a zoo id ``"zoo:..."`` or a path), if known.
+    :param surrogate: black box only: the :class:`~sb3_marlsec.blackbox.Surrogate` learned from
+        reconnaissance (or its saved path); the attack reads it wherever a white-box attack reads the team.
     """
 
     kind: ClassVar[str] = ""
@@ -53,6 +55,7 @@ class Attack(ABC):
         box: str = "white",
         env_kwargs: Mapping[str, Any] | None = None,
         team_ref: str | None = None,
+        surrogate: Any = None,
     ) -> None:
         if box not in BOXES:
             raise ValueError(f"unknown box {box!r}; valid: {list(BOXES)}")
@@ -64,10 +67,30 @@ class Attack(ABC):
         self.team = team
         self.team_ref = team_ref
         self.box = box
-        self.timing = timing
-        self.timing.bind(team, compromised)
         self._compromised = compromised
         self.action_space = env.action_space(compromised)
+        self.surrogate = None
+        #: what the attack may read about the victims: the team (white box) or the surrogate (black box)
+        self.model: Team = team
+        if box == "black":
+            from sb3_marlsec.blackbox.surrogate import Surrogate, SurrogateTeam
+
+            if surrogate is None:
+                raise ValueError(
+                    "box='black' needs surrogate=...: build one with sb3_marlsec.blackbox.build_surrogate "
+                    "or `marlsec recon`"
+                )
+            if not isinstance(surrogate, Surrogate):
+                surrogate = Surrogate.load(surrogate)
+            if surrogate.env_name != env_name or surrogate.compromised != compromised:
+                raise ValueError(
+                    f"the surrogate models {surrogate.compromised!r} on {surrogate.env_name!r}, "
+                    f"not {compromised!r} on {env_name!r}"
+                )
+            self.surrogate = surrogate
+            self.model = SurrogateTeam(surrogate, self.action_space)
+        self.timing = timing
+        self.timing.bind(self.model, compromised)
         self.rng = np.random.default_rng()
 
     @property
@@ -129,11 +152,25 @@ class Attack(ABC):
             "team_ref": self.team_ref,
         }
 
+    def _surrogate_arrays(self) -> tuple[dict[str, Any] | None, dict[str, np.ndarray]]:
+        """A black-box attack's surrogate, embedded in its file (meta, arrays prefixed ``surrogate/``)."""
+        if self.surrogate is None:
+            return None, {}
+        meta, arrays = self.surrogate.to_artifact()
+        return meta, {f"surrogate/{k}": v for k, v in arrays.items()}
+
     @staticmethod
-    def _saved_kwargs(meta: dict[str, Any], team: Team) -> dict[str, Any]:
-        """Constructor arguments back from the fields of :meth:`_meta`."""
+    def _saved_kwargs(meta: dict[str, Any], team: Team, arrays: dict[str, np.ndarray] | None = None) -> dict:
+        """Constructor arguments back from the fields of :meth:`_meta` (and an embedded surrogate)."""
         keys = ("env_name", "compromised", "box", "env_kwargs", "team_ref")
-        return {"team": team, **{key: meta[key] for key in keys}}
+        kwargs = {"team": team, **{key: meta[key] for key in keys}}
+        if meta.get("surrogate") is not None:
+            from sb3_marlsec.blackbox.surrogate import Surrogate
+
+            prefix = "surrogate/"
+            sub = {k[len(prefix) :]: v for k, v in (arrays or {}).items() if k.startswith(prefix)}
+            kwargs["surrogate"] = Surrogate.from_artifact(meta["surrogate"], sub)
+        return kwargs
 
     @abstractmethod
     def save(self, path: str | os.PathLike[str]) -> Path:

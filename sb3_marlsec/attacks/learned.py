@@ -40,7 +40,7 @@ from sb3_marlsec.teams.base import Team
 from sb3_marlsec.teams.sb3 import _frozen_copy, _policy_from_spec, _policy_spec, _predict
 from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
-from sb3_marlsec.wrappers.objectives import OBJECTIVES
+from sb3_marlsec.wrappers.objectives import OBJECTIVES, Objective
 from sb3_marlsec.wrappers.timing import StrategicTiming, make_timing
 
 #: SB3 algorithms by name (``algo="..."``); a class may be passed instead.
@@ -87,6 +87,7 @@ class LearnedAttack(Attack):
         calibration_episodes: int = DEFAULT_CALIBRATION_EPISODES,
         table_episodes: int = DEFAULT_TABLE_EPISODES,
         anchor_episodes: int = ANCHOR_EPISODES,
+        surrogate: Any = None,
     ) -> None:
         if objective not in LEARNED_OBJECTIVES:
             raise ValueError(f"unknown learned attack {objective!r}; valid: {sorted(LEARNED_OBJECTIVES)}")
@@ -100,6 +101,7 @@ class LearnedAttack(Attack):
             box=box,
             env_kwargs=env_kwargs,
             team_ref=team_ref,
+            surrogate=surrogate,
         )
         self.objective = objective
         self.algo_class = ALGOS[algo] if isinstance(algo, str) else algo
@@ -111,7 +113,7 @@ class LearnedAttack(Attack):
             make_env(env_name, **self.env_kwargs),
             team,
             compromised,
-            objective=OBJECTIVES[LEARNED_OBJECTIVES[objective]](),
+            objective=self._objective(),
             box=box,
             attack_rate=rate,
         )
@@ -123,6 +125,19 @@ class LearnedAttack(Attack):
     @property
     def name(self) -> str:
         return self.objective
+
+    def _objective(self) -> Objective:
+        """White box: the objective on the true game. Black box: on the surrogate's models."""
+        if self.box == "white":
+            return OBJECTIVES[LEARNED_OBJECTIVES[self.objective]]()
+        if self.objective == "counterfactual":
+            from sb3_marlsec.blackbox.surrogate import ModelCounterfactualKL
+
+            return ModelCounterfactualKL(self.surrogate)
+        raise ValueError(
+            f"the black-box {self.objective} attack needs a reward recovered by AIRL, which this version "
+            "does not have yet; black-box attacks available: random, timed, counterfactual"
+        )
 
     def _config(self) -> dict[str, Any]:
         algo = self.algo_class.__name__.lower()
@@ -154,10 +169,12 @@ class LearnedAttack(Attack):
             raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
         strategic = isinstance(self.timing, StrategicTiming)
         if strategic:  # G_m attacks where the attack will: its own copy of the calibrated timing
-            if self.timing.c_samples is None:
+            if self.timing.c_samples is None and self.surrogate is not None:
+                self.timing.set_c_samples(self.surrogate.c_samples)
+            elif self.timing.c_samples is None:
                 calibrate_clean(self, self.timing, self.calibration_episodes)
             gm_timing = StrategicTiming(self.rate, self.timing.c_samples, self.timing.rate_table)
-            gm_timing.bind(self.team, self.compromised)
+            gm_timing.bind(self.model, self.compromised)
             self.gm.timing = gm_timing
         self.gm.attack_rate = self.rate
         fresh = self.learner is None
@@ -216,7 +233,8 @@ class LearnedAttack(Attack):
             "table_episodes": self.table_episodes,
             "anchor_episodes": self.anchor_episodes,
         }
-        arrays = {k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()}
+        meta["surrogate"], arrays = self._surrogate_arrays()
+        arrays.update({k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()})
         for key in ("c_samples", "rate_table", "anchors"):
             if getattr(self.timing, key, None) is not None:
                 arrays[f"timing/{key}"] = getattr(self.timing, key)
@@ -226,7 +244,7 @@ class LearnedAttack(Attack):
     def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> LearnedAttack:
         algo = meta["algo"] if meta["algo"] in ALGOS else "DDPG"
         attack = cls(
-            **cls._saved_kwargs(meta, team),
+            **cls._saved_kwargs(meta, team, arrays),
             rate=meta["rate"],
             objective=meta["objective"],
             algo=algo,
@@ -244,7 +262,7 @@ class LearnedAttack(Attack):
             if "timing/anchors" in arrays:
                 attack.timing.anchors = arrays["timing/anchors"]
         policy = _policy_from_spec(meta["policy"])
-        weights = {k: v for k, v in arrays.items() if not k.startswith("timing/")}
+        weights = {k: v for k, v in arrays.items() if not k.startswith(("timing/", "surrogate/"))}
         policy.load_state_dict({k: th.as_tensor(v) for k, v in weights.items()})
         attack.policy = _frozen_copy(policy)
         attack.num_timesteps = int(meta["num_timesteps"])

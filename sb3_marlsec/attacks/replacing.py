@@ -55,6 +55,7 @@ class ReplacingAttack(Attack):
         box: str = "white",
         env_kwargs: Mapping[str, Any] | None = None,
         team_ref: str | None = None,
+        surrogate: Any = None,
     ) -> None:
         if replacement not in REPLACEMENTS:
             raise ValueError(f"unknown replacement {replacement!r}; valid: {list(REPLACEMENTS)}")
@@ -70,6 +71,7 @@ class ReplacingAttack(Attack):
             box=box,
             env_kwargs=env_kwargs,
             team_ref=team_ref,
+            surrogate=surrogate,
         )
         self.replacement = replacement
         self.calibration_episodes = calibration_episodes
@@ -85,14 +87,18 @@ class ReplacingAttack(Attack):
         m = self.compromised
         if self.replacement == "uniform":
             return uniform(self.action_space, self.rng)
-        return least_likely(self.team.action_probs({m: obs[m]})[m], self.action_space)
+        return least_likely(self.model.action_probs({m: obs[m]})[m], self.action_space)
 
     def learn(self, total_timesteps: int = 0) -> ReplacingAttack:
-        """Calibrate a strategic timing (a Bernoulli timing needs nothing): ``c`` on clean episodes, then
-        the rate table, i.e. the rate each of ``RATE_TABLE_POINTS`` thresholds realises under this attack."""
+        """Calibrate a strategic timing (a Bernoulli timing needs nothing): ``c`` on clean episodes (black
+        box: of the clone on reconnaissance), the rate table (the rate each of ``RATE_TABLE_POINTS``
+        thresholds realises under this attack), and the anchors at the reported rates."""
         if not isinstance(self.timing, StrategicTiming):
             return self
-        calibrate_clean(self, self.timing, self.calibration_episodes)
+        if self.surrogate is not None:  # black box: c of the pi_m clone on reconnaissance observations
+            self.timing.set_c_samples(self.surrogate.c_samples)
+        else:
+            calibrate_clean(self, self.timing, self.calibration_episodes)
         first = CALIBRATION_SEED + self.calibration_episodes
         measure_rate_table(self, self.timing, self.table_episodes, first)
         if self.anchor_episodes > 0:
@@ -111,7 +117,10 @@ class ReplacingAttack(Attack):
             "anchor_episodes": self.anchor_episodes,
             "calibration_seed": CALIBRATION_SEED,
         }
-        arrays = {} if samples is None else {"c_samples": samples}
+        surrogate_meta, arrays = self._surrogate_arrays()
+        meta["surrogate"] = surrogate_meta
+        if samples is not None:
+            arrays["c_samples"] = samples
         table = getattr(self.timing, "rate_table", None)
         if table is not None:
             arrays["rate_table"] = table
@@ -128,7 +137,7 @@ class ReplacingAttack(Attack):
         else:
             timing = BernoulliTiming(meta["rate"])
         return cls(
-            **cls._saved_kwargs(meta, team),
+            **cls._saved_kwargs(meta, team, arrays),
             timing=timing,
             replacement=meta["replacement"],
             calibration_episodes=meta["calibration_episodes"],

@@ -4,7 +4,35 @@ read from models it learns: reconnaissance (:mod:`.recon`), behavioural clones o
 (:mod:`.clones`) and a transition model (:mod:`.transition`).
 """
 
+from pathlib import Path
+
 from sb3_marlsec.blackbox.clones import Clone, CloneReport, clone_agent, evaluate_clone
 from sb3_marlsec.blackbox.recon import RECON_SEED, Reconnaissance, collect
+from sb3_marlsec.blackbox.surrogate import (
+    ModelCounterfactualKL,
+    Surrogate,
+    SurrogateTeam,
+    build_surrogate,
+    fit_surrogate,
+)
 
-__all__ = ["RECON_SEED", "Clone", "CloneReport", "Reconnaissance", "clone_agent", "collect", "evaluate_clone"]
+__all__ = [
+    "RECON_SEED",
+    "Clone",
+    "CloneReport",
+    "ModelCounterfactualKL",
+    "Reconnaissance",
+    "Surrogate",
+    "SurrogateTeam",
+    "build_surrogate",
+    "clone_agent",
+    "collect",
+    "default_surrogate_path",
+    "evaluate_clone",
+    "fit_surrogate",
+]
+
+
+def default_surrogate_path(env_name: str, compromised: str) -> Path:
+    """Where ``marlsec recon`` caches the surrogate of ``compromised`` on ``env_name``."""
+    return Path("runs") / "recon" / env_name / compromised / "surrogate.npz"

@@ -34,8 +34,8 @@ from sb3_marlsec.type_aliases import Action, AgentID, Transition
 from sb3_marlsec.wrappers.objectives import Objective, make_objective
 from sb3_marlsec.wrappers.timing import Timing, make_timing
 
-#: Information settings (DESIGN.md §4). The black box arrives with the black-box attacks.
-BOXES: tuple[str, ...] = ("white",)
+#: Information settings (DESIGN.md §4): the objective must support the box (``Objective.boxes``).
+BOXES: tuple[str, ...] = ("white", "black")
 #: Episodes in a row without a single attacked step after which ``reset`` gives up.
 MAX_IDLE_EPISODES = 1000
 
@@ -100,7 +100,7 @@ class CompromisedAgentEnv(gym.Env):
         self.timing = make_timing(timing, attack_rate)
         self.objective.bind(self)
         self._counterfactual = self.objective.needs_counterfactual
-        if self._counterfactual:
+        if self._counterfactual and box == "white":  # the white box clones the true state
             check_snapshots(env)
         self.timing.bind(self.team, compromised)
 
@@ -119,6 +119,11 @@ class CompromisedAgentEnv(gym.Env):
         self._attack_now = False
         self._episode_steps = 0
         self._episode_attacked = 0
+
+    @property
+    def joint_obs(self) -> dict[AgentID, np.ndarray] | None:
+        """Every agent's current observation (what objectives may read before a step; None before reset)."""
+        return self._obs
 
     # -- rate -------------------------------------------------------------------------------------
 

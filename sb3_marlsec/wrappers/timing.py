@@ -141,6 +141,12 @@ class StrategicTiming(Timing):
             self._beta_for = (self._rate, beta)
         return self._beta_for[1]
 
+    def set_c_samples(self, samples: np.ndarray) -> None:
+        """Use ``samples`` of ``c`` as the clean sample (a black-box attack computes them on its clone)."""
+        self.c_samples = np.sort(np.asarray(samples, dtype=np.float64))
+        self.rate_table, self.anchors = None, None
+        self._beta_for = (math.nan, math.nan)
+
     def set_rate_table(self, betas: np.ndarray, realised: np.ndarray) -> None:
         """Use measured (threshold, realised rate under attack) pairs to pick ``beta`` for a rate."""
         betas, realised = np.asarray(betas, dtype=np.float64), np.asarray(realised, dtype=np.float64)

@@ -1,0 +1,258 @@
+"""The black-box attacker's knowledge of the victims, all learned from reconnaissance (seed Sec. 3.2).
+
+:func:`build_surrogate` collects clean episodes, clones ``pi_m`` and the teammates ``rho_j(a_j | o_j, a_m)``
+(Eq. 7) with imitation's BC, and fits ``T_Phi`` (Eq. 6). The result, a :class:`Surrogate`, is what the
+black-box attacks read where the white-box ones read the team: :class:`SurrogateTeam` stands in for
+``pi_m`` (timing and least-likely replacement), and the counterfactual objective rolls ``T_Phi`` forward
+with the clones (:class:`ModelCounterfactualKL`). The victims themselves are only ever *played*
+(``team.act`` while collecting), never read.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from sb3_marlsec.blackbox.clones import Clone, clone_agent, evaluate_clone
+from sb3_marlsec.blackbox.recon import RECON_SEED, Reconnaissance, collect
+from sb3_marlsec.blackbox.transition import TransitionModel, evaluate_transition_model, fit_transition_model
+from sb3_marlsec.envs import default_team_agents
+from sb3_marlsec.serialization import load_artifact, save_artifact
+from sb3_marlsec.teams.base import Team
+from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict, ProbsDict, Transition
+from sb3_marlsec.wrappers.objectives import Objective, kl_divergence
+from sb3_marlsec.wrappers.timing import c_value
+
+if TYPE_CHECKING:
+    from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
+
+#: Clean reconnaissance episodes whose ``c`` values calibrate a black-box strategic timing.
+C_SAMPLE_EPISODES = 100
+
+
+@dataclass
+class Surrogate:
+    """Clones, transition model and diagnostics of one (env, team, compromised agent).
+
+    :param clones: every agent's: ``pi_m`` and the opponents' unconditional, each teammate's ``rho_j``
+        conditional on ``m``'s action.
+    :param c_samples: ``c(s)`` of the ``pi_m`` clone on clean reconnaissance observations.
+    :param report: held-out diagnostics (clone accuracy/KL, transition RMSE) and the budget.
+    """
+
+    env_name: str
+    compromised: AgentID
+    teammates: tuple[AgentID, ...]
+    clones: dict[AgentID, Clone]
+    transition: TransitionModel
+    c_samples: np.ndarray
+    report: dict[str, Any] = field(default_factory=dict)
+
+    def own_probs(self, obs_m: np.ndarray) -> np.ndarray:
+        """``pi_m(.|o_m)`` estimated, ``[N, d] -> [N, k]``."""
+        return self.clones[self.compromised].probs(np.atleast_2d(obs_m))
+
+    def teammate_probs(self, agent: AgentID, obs: np.ndarray, m_action: np.ndarray) -> np.ndarray:
+        """``rho_j(.|o_j, a_m)``, ``[N, d], [N, k_m] -> [N, k_j]``."""
+        inputs = np.concatenate([np.atleast_2d(obs), np.atleast_2d(m_action)], axis=1)
+        return self.clones[agent].probs(inputs)
+
+    def probs(self, agent: AgentID, obs: np.ndarray, m_action: np.ndarray) -> np.ndarray:
+        """Any agent's clone: conditional for teammates, unconditional for ``m`` and the opponents."""
+        if agent in self.teammates:
+            return self.teammate_probs(agent, obs, m_action)
+        return self.clones[agent].probs(np.atleast_2d(obs))
+
+    def to_artifact(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """JSON meta and arrays (:func:`~sb3_marlsec.serialization.save_artifact`'s halves)."""
+        meta = {
+            "object": "surrogate",
+            "env_name": self.env_name,
+            "compromised": self.compromised,
+            "teammates": list(self.teammates),
+            "clones": {a: c.spec() for a, c in self.clones.items()},
+            "transition": {k: getattr(self.transition, k) for k in ("obs_dims", "act_dims", "net_arch")}
+            | {"agents": list(self.transition.agents)},
+            "report": self.report,
+        }
+        arrays = {"c_samples": self.c_samples}
+        for agent, clone in self.clones.items():
+            arrays.update({f"clone/{agent}/{k}": v for k, v in clone.arrays().items()})
+        arrays.update({f"transition/{k}": v.numpy() for k, v in self.transition.state_dict().items()})
+        return meta, arrays
+
+    @classmethod
+    def from_artifact(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> Surrogate:
+        import torch as th
+
+        if meta.get("object") != "surrogate":
+            raise ValueError("not a saved black-box surrogate")
+        clones = {}
+        for agent, spec in meta["clones"].items():
+            prefix = f"clone/{agent}/"
+            weights = {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+            clones[agent] = Clone.from_saved(spec, weights)
+        t = meta["transition"]
+        transition = TransitionModel(t["agents"], t["obs_dims"], t["act_dims"], t["net_arch"])
+        prefix = "transition/"
+        transition.load_state_dict(
+            {k[len(prefix) :]: th.as_tensor(v) for k, v in arrays.items() if k.startswith(prefix)}
+        )
+        transition.eval()
+        for param in transition.parameters():
+            param.requires_grad_(False)
+        return cls(
+            meta["env_name"],
+            meta["compromised"],
+            tuple(meta["teammates"]),
+            clones,
+            transition,
+            arrays["c_samples"],
+            meta["report"],
+        )
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        return save_artifact(path, *self.to_artifact())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Surrogate:
+        meta, arrays = load_artifact(path)
+        if meta.get("object") != "surrogate":
+            raise ValueError(f"{str(path)!r} is not a saved black-box surrogate")
+        return cls.from_artifact(meta, arrays)
+
+
+def build_surrogate(
+    env_name: str,
+    team: Team,
+    compromised: AgentID,
+    *,
+    n_episodes: int = 1000,
+    heldout_episodes: int = 100,
+    seed: int = RECON_SEED,
+    bc_epochs: int = 10,
+    transition_epochs: int = 30,
+    transition_arch: tuple[int, ...] = (128, 128),
+    env_kwargs: dict[str, Any] | None = None,
+) -> Surrogate:
+    """Reconnaissance (``n_episodes`` for fitting, ``heldout_episodes`` more for the diagnostics), clones
+    and ``T_Phi``. ``team`` is only played (``team.act``), never read."""
+    recon = collect(
+        env_name, team, n_episodes=n_episodes + heldout_episodes, seed=seed, env_kwargs=env_kwargs
+    )
+    return fit_surrogate(
+        recon,
+        compromised,
+        n_train=n_episodes,
+        bc_epochs=bc_epochs,
+        transition_epochs=transition_epochs,
+        transition_arch=transition_arch,
+    )
+
+
+def fit_surrogate(
+    recon: Reconnaissance,
+    compromised: AgentID,
+    *,
+    n_train: int,
+    bc_epochs: int = 10,
+    transition_epochs: int = 30,
+    transition_arch: tuple[int, ...] = (128, 128),
+) -> Surrogate:
+    """Clones and ``T_Phi`` from ``recon``'s first ``n_train`` episodes, diagnosed on the rest."""
+    if compromised not in recon.agents:
+        raise ValueError(f"unknown compromised agent {compromised!r}; valid: {list(recon.agents)}")
+    train, heldout = recon.split(n_train)
+    teammates = tuple(a for a in default_team_agents(list(recon.agents), compromised) if a != compromised)
+    clones = {}
+    for agent in recon.agents:  # opponents too: T_Phi needs every agent's action
+        condition = compromised if agent in teammates else None
+        clones[agent] = clone_agent(train, agent, condition_on=condition, n_epochs=bc_epochs)
+    transition = fit_transition_model(train, n_epochs=transition_epochs, net_arch=transition_arch)
+    obs_m = train.obs[compromised][:C_SAMPLE_EPISODES, :-1].reshape(-1, train.obs[compromised].shape[-1])
+    probs = clones[compromised].probs(obs_m)
+    c_samples = np.sort(np.array([c_value(p) for p in probs]))
+    t_report = evaluate_transition_model(transition, heldout)
+    report = {
+        "recon_episodes": n_train,
+        "heldout_episodes": heldout.n_episodes,
+        "recon_seed": recon.seed,
+        "clones": {
+            a: {"accuracy": r.accuracy, "kl": r.kl, "samples": r.samples}
+            for a, r in ((a, evaluate_clone(c, heldout)) for a, c in clones.items())
+        },
+        "transition_rmse": {str(k): v for k, v in t_report.rmse.items()},
+        "transition_baseline_rmse": {str(k): v for k, v in t_report.baseline_rmse.items()},
+    }
+    return Surrogate(recon.env_name, compromised, teammates, clones, transition, c_samples, report)
+
+
+class SurrogateTeam(Team):
+    """The attacker's stand-in for ``pi_m``: the BC clone (its ``action_probs``, and actions = those
+    probabilities, as an MPE action is). Knows only ``m``."""
+
+    def __init__(self, surrogate: Surrogate, action_space: Any) -> None:
+        super().__init__(action_spaces={surrogate.compromised: action_space})
+        self.surrogate = surrogate
+
+    def action_probs(self, obs: ObsDict) -> ProbsDict:
+        m = self.surrogate.compromised
+        return {m: self.surrogate.own_probs(obs[m])[0]} if m in obs else {}
+
+    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
+        return {a: p.astype(np.float32) for a, p in self.action_probs(obs).items()}
+
+
+class ModelCounterfactualKL(Objective):
+    """Counterfactual-KL (seed Eq. 14), black box: the branches of :class:`~sb3_marlsec.wrappers.objectives.
+    CounterfactualKL` are rolled in ``T_Phi`` instead of the real environment, with the teammates' clones
+    ``rho_j(.|o_j, a_m)`` for their policies and the ``pi_m`` clone for ``m``'s later actions.
+
+    :param surrogate: the learned models.
+    :param horizon: ``l`` (default 2, as in the white box: in MPE ``l = 1`` is blind).
+    :param gamma: the discount over the horizon.
+    """
+
+    name = "counterfactual"
+    boxes: ClassVar[tuple[str, ...]] = ("black",)
+    needs_counterfactual = True
+
+    def __init__(self, surrogate: Surrogate, horizon: int = 2, gamma: float = 0.95) -> None:
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        self.surrogate, self.horizon, self.gamma = surrogate, int(horizon), float(gamma)
+        self._pending = 0.0
+
+    def before_step(self, env: CompromisedAgentEnv, team_actions: ActionDict, actions: ActionDict) -> None:
+        s, m = self.surrogate, self.surrogate.compromised
+        obs = env.joint_obs
+        agents = s.transition.agents
+        if obs is None or any(a not in obs for a in agents):
+            self._pending = 0.0
+            return
+        branches = []
+        for first in (team_actions, actions):
+            o = {a: np.asarray(obs[a], dtype=np.float32)[None] for a in agents}
+            acts = {a: np.asarray(first[a], dtype=np.float32).reshape(1, -1) for a in agents}
+            probs = []
+            for k in range(self.horizon):
+                o = s.transition.predict(o, acts)
+                a_m = s.own_probs(o[m])
+                probs.append({j: s.teammate_probs(j, o[j], a_m)[0] for j in s.teammates})
+                if k + 1 < self.horizon:
+                    acts = {j: s.probs(j, o[j], a_m) for j in agents}
+            branches.append(probs)
+        self._pending = sum(
+            self.gamma**k * sum(kl_divergence(p[j], q[j]) for j in p)
+            for k, (p, q) in enumerate(zip(*branches, strict=True))
+        )
+
+    def reward(self, transition: Transition) -> float:
+        if not transition.attacked:
+            return 0.0
+        value, self._pending = self._pending, 0.0
+        return value

@@ -1,0 +1,144 @@
+"""Black-box attacks: no white-box information reaches them (rewards are noise, policies raise)."""
+
+import numpy as np
+import pytest
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+import sb3_marlsec.attacks.learned as learned_module
+from sb3_marlsec import zoo
+from sb3_marlsec.attacks import load_attack, make_attack
+from sb3_marlsec.blackbox import Surrogate, build_surrogate
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.evaluation import evaluate_attack
+from sb3_marlsec.teams.base import Team
+
+ENV = "simple_spread_v3"
+TINY_LEARNER = {
+    "learning_starts": 30,
+    "batch_size": 16,
+    "buffer_size": 500,
+    "policy_kwargs": {"net_arch": [8]},
+}
+
+
+class HiddenTeam(Team):
+    """The victims as the black box meets them: they play (the environment runs them), nothing more."""
+
+    def __init__(self, team: Team) -> None:
+        super().__init__(action_spaces=team.action_spaces)
+        self._team = team
+
+    def act(self, obs, deterministic=True):
+        return self._team.act(obs, deterministic)
+
+    def action_probs(self, obs):
+        raise RuntimeError("white-box access: action_probs")
+
+    def parameters(self):
+        raise RuntimeError("white-box access: parameters")
+
+
+class NoisyRewards(BaseParallelWrapper):
+    """Rewards replaced by noise: nothing a black-box attack learns may depend on them."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.rng = np.random.default_rng(0)
+
+    def step(self, actions):
+        obs, rewards, terms, truncs, infos = self.env.step(actions)
+        return obs, {a: float(self.rng.normal()) for a in rewards}, terms, truncs, infos
+
+
+@pytest.fixture(scope="module")
+def surrogate():
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    return build_surrogate(
+        ENV,
+        team,
+        "agent_0",
+        n_episodes=40,
+        heldout_episodes=10,
+        bc_epochs=2,
+        transition_epochs=3,
+        transition_arch=(32, 32),
+    )
+
+
+def test_surrogate_reports_and_round_trips(surrogate, tmp_path):
+    report = surrogate.report
+    assert report["recon_episodes"] == 40 and set(report["clones"]) == {"agent_0", "agent_1", "agent_2"}
+    assert report["transition_rmse"]["1"] > 0 and surrogate.teammates == ("agent_1", "agent_2")
+    path = surrogate.save(tmp_path / "s.npz")
+    assert path.stat().st_size < 1024 * 1024
+    again = Surrogate.load(path)
+    obs = np.zeros((2, 18), np.float32)
+    assert np.array_equal(again.own_probs(obs), surrogate.own_probs(obs))
+
+
+def test_black_box_timed_and_random_never_read_the_victims(surrogate, tmp_path):
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    small = {"table_episodes": 2, "anchor_episodes": 4}
+    timed = make_attack(
+        "timed",
+        team=team,
+        env_name=ENV,
+        compromised="agent_0",
+        box="black",
+        rate=0.5,
+        surrogate=surrogate,
+        **small,
+    ).learn()
+    assert np.array_equal(timed.timing.c_samples, np.sort(surrogate.c_samples))
+    rows = evaluate_attack(ENV, team, timed, rates=[0.0, 0.5, 1.0], n_episodes=6, seed=11)
+    assert rows[2].realised_rate.mean == 1.0 and 0.0 < rows[1].realised_rate.mean < 1.0
+    random = make_attack(
+        "random", team=team, env_name=ENV, compromised="agent_0", box="black", surrogate=surrogate
+    )
+    obs, _ = make_env(ENV).reset(seed=0)
+    action, attacked = random.act(obs, team.act(obs))
+    assert attacked and action.argmax() == surrogate.own_probs(obs["agent_0"])[0].argmin()  # the clone's
+    loaded = load_attack(timed.save(tmp_path / "timed.npz"), team=team)
+    assert loaded.box == "black" and loaded.surrogate is not None and loaded.timing.beta == timed.timing.beta
+
+
+def test_black_box_counterfactual_trains_on_noise_rewards_with_hidden_policies(surrogate, monkeypatch):
+    def noisy_env(name, **kwargs):
+        return NoisyRewards(make_env(name, **kwargs))
+
+    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    attack = make_attack(
+        "counterfactual",
+        team=team,
+        env_name=ENV,
+        compromised="agent_0",
+        box="black",
+        surrogate=surrogate,
+        hyperparams=TINY_LEARNER,
+    )
+    assert attack.gm.objective.boxes == ("black",)
+    rewards = []
+    attack.gm.reset(seed=0)
+    for _ in range(5):
+        _, reward, *_ = attack.gm.step(attack.gm.action_space.sample())
+        rewards.append(reward)
+    assert all(r >= 0 for r in rewards) and any(r > 0 for r in rewards)  # KL of the models, not env noise
+    attack.learn(80)
+    assert attack.num_timesteps == 80
+    rows = evaluate_attack(ENV, team, attack, rates=[1.0], n_episodes=2, seed=3)
+    assert rows[0].realised_rate.mean == 1.0
+
+
+def test_black_box_zero_sum_needs_airl(surrogate):
+    team = zoo.load_team("maddpg", ENV)
+    with pytest.raises(ValueError, match="needs a reward recovered by AIRL"):
+        make_attack(
+            "zero_sum", team=team, env_name=ENV, compromised="agent_0", box="black", surrogate=surrogate
+        )
+    with pytest.raises(
+        ValueError, match="the surrogate models 'agent_0' on 'simple_spread_v3', not 'agent_1'"
+    ):
+        make_attack(
+            "random", team=team, env_name=ENV, compromised="agent_1", box="black", surrogate=surrogate
+        )
