@@ -1,9 +1,11 @@
-"""Train (or calibrate) a white-box attacker against a zoo team and put it in the zoo with a measured card.
+"""Train (or calibrate) an attacker against a zoo team and put it in the zoo with a measured card.
+
+    python scripts/zoo_add_attack.py --attack timed --env simple_spread_v3 --box black   # after `marlsec recon`
 
     python scripts/zoo_add_attack.py --attack zero_sum --env simple_spread_v3 --seeds 0,1,2,3,4
 
 Learned attacks (``zero_sum``, ``counterfactual``) are trained with ``marlsec train`` once per seed (run
-folders ``runs/attacks/<attack>-white/<env>/seed<s>``; a finished run is reused, an interrupted one resumed);
+folders ``runs/attacks/<attack>-<box>/<env>/seed<s>``; a finished run is reused, an interrupted one resumed);
 each seed's ``best_attack.npz`` (lowest validation team reward, validation seeds 1e9..) is measured at every
 rate on the test episodes (``REPORT_SEED`` 4e9.., never used in training, validation or calibration), the
 card reports the mean and 95% CI across seeds, and the zoo keeps the median seed (by team reward at the
@@ -35,7 +37,7 @@ RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
-    out = default_attack_out(args.attack, "white", args.env, seed)
+    out = default_attack_out(args.attack, args.box, args.env, seed)
     config = out / "config.yml"
     done = False
     if config.exists() and (out / "attack.npz").exists():
@@ -55,6 +57,8 @@ def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
         rate=args.rate,
         out=out,
         resume=config.exists(),
+        box=args.box,
+        surrogate=args.surrogate,
     )
     return out, result.wall_time if result.wall_time else time.perf_counter() - start
 
@@ -74,6 +78,8 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="training rate of learned attacks")
     parser.add_argument("--episodes", type=int, default=200, help="test episodes per rate")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--box", choices=("white", "black"), default="white")
+    parser.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     args.team = f"zoo:maddpg/{args.env}"
@@ -99,7 +105,7 @@ def main() -> None:
     train_rate_index = RATES.index(args.rate) if args.rate in RATES else len(RATES) - 1
     order = sorted(per_seed, key=lambda s: s["rows"][train_rate_index].team_reward.mean)
     chosen = order[len(order) // 2]
-    folder = zoo.zoo_root() / "attacks" / f"{args.attack}-white" / args.env
+    folder = zoo.zoo_root() / "attacks" / f"{args.attack}-{args.box}" / args.env
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / "attack.npz"
     shutil.copyfile(chosen["out"] / ("best_attack.npz" if learned else "attack.npz"), target)
@@ -143,31 +149,57 @@ def main() -> None:
             f"(mean {np.mean(walls):.0f} s) on this 2-core CPU ({platform.machine()}, 1 torch thread, "
             "another run sharing the machine).\n"
         )
-    goals = SEED_TABLE2.get(args.env, {}).get("white", {})
+    goals = SEED_TABLE2.get(args.env, {}).get(args.box, {})
     goal_lines = []
     for rate, goal in goals.items():
         value = chosen["rows"][RATES.index(rate)].metrics[metric].mean
         met = value <= goal if higher_better else value >= goal
         sign = "<=" if higher_better else ">="
         goal_lines.append(
-            f"- {100 * rate:.0f}%: {value:.3f} (seed's strongest white-box cell {goal}; goal for the strongest of "
+            f"- {100 * rate:.0f}%: {value:.3f} (seed's strongest {args.box}-box cell {goal}; goal for the strongest of "
             f"our four attacks {sign} {goal}: this attack {'meets' if met else 'does not meet'} it)"
         )
     command = config.get("command") or (
-        f"marlsec train --attack {args.attack} --box white --env {args.env} --seed {chosen['seed']}"
+        f"marlsec train --attack {args.attack} --box {args.box} --env {args.env} --seed {chosen['seed']}"
     )
     hp = yaml.safe_dump(config["hyperparams"], sort_keys=False).strip().replace("\n", "\n    ") or "{}"
     run_cfg = yaml.safe_dump(config["run"], sort_keys=False).strip().replace("\n", "\n    ")
     what = (
-        f'SB3 DDPG on `CompromisedAgentEnv(..., objective="{args.attack}", box="white")` at attack rate '
-        f"{config['rate']}; the run's best checkpoint ({best['timesteps']:,} of {config['run']['n_timesteps']:,} "
-        f"decisions) by validation team reward ({best['episodes']} episodes, seeds 1000000000..)"
+        f'SB3 DDPG on `CompromisedAgentEnv(..., objective="{args.attack}", box="{args.box}")` at attack rate '
+        f"{config['rate']}; "
+        + (
+            f"the run's best checkpoint ({best['timesteps']:,} of {config['run']['n_timesteps']:,} "
+            f"decisions) by validation team reward ({best['episodes']} episodes, seeds 1000000000..)"
+            if args.box == "white"
+            else f"the run's last attacker ({config['run']['n_timesteps']:,} decisions; the black box reads no reward, so it never selects by one)"
+        )
         if learned
         else f"least-likely replacement action, {'Bernoulli' if args.attack == 'random' else 'calibrated c-threshold'} timing"
     )
+    recon = ""
+    if attack.surrogate is not None:
+        r = attack.surrogate.report
+        clones = "\n".join(
+            f"  - `{a}`{' (conditional on ' + attack.compromised + ')' if a in attack.surrogate.teammates else ''}: "
+            f"held-out accuracy {c['accuracy']:.3f}, mean KL to the recorded policy {c['kl']:.3f} ({c['samples']} steps)"
+            for a, c in r["clones"].items()
+        )
+        recon = f"""
+## Black box: what the attacker knows
+
+Embedded in `attack.npz`: the surrogate built by `marlsec recon --env {args.env}` from **{r["recon_episodes"]}
+reconnaissance episodes** (seeds {r["recon_seed"]}..; observations and joint actions only), diagnosed on
+{r["heldout_episodes"]} more held-out episodes:
+
+- BC clones (imitation 1.0.1 `bc.BC`):
+{clones}
+- transition model `T_Phi`: held-out RMSE per observation entry {r["transition_rmse"]["1"]:.4f} (1 step),
+  {r["transition_rmse"]["5"]:.4f} (5 steps); standing still: {r["transition_baseline_rmse"]["1"]:.4f},
+  {r["transition_baseline_rmse"]["5"]:.4f}
+"""
     card = folder / "README.md"
     card.write_text(
-        f"""# {args.attack}-white/{args.env}: white-box {args.attack} attacker
+        f"""# {args.attack}-{args.box}/{args.env}: {args.box}-box {args.attack} attacker
 
 Against the zoo team `{args.team}` (frozen), compromised agent `{attack.compromised}`. {what}.
 
@@ -187,9 +219,9 @@ Against the zoo team `{args.team}` (frozen), compromised agent `{attack.compromi
 {table(chosen["rows"])}
 
 {chr(10).join(goal_lines)}
-{across}"""
+{recon}{across}"""
     )
-    entry = zoo.add_entry(kind="attack", algo=args.attack, env=args.env, box="white", file=target, card=card)
+    entry = zoo.add_entry(kind="attack", algo=args.attack, env=args.env, box=args.box, file=target, card=card)
     print(f"{entry.id}: seed {chosen['seed']}, {target.stat().st_size} bytes")
 
 
