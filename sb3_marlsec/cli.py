@@ -114,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=["simple_spread_v3", "simple_adversary_v3"],
         help="comma-separated envs (default simple_spread_v3,simple_adversary_v3)",
     )
-    p.add_argument("--box", choices=("white", "black"), default="white")
+    p.add_argument("--box", default="white,black", help="white, black, or white,black (default)")
     p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--seed", type=int, default=4_000_000_000, help="first evaluation episode's seed")
@@ -339,12 +339,25 @@ def _report(args: argparse.Namespace) -> int:
             raise UsageError(f"report: unknown --envs {bad}; valid: {', '.join(ENV_NAMES)}")
         if args.episodes < 1:
             raise UsageError(f"report: --episodes must be >= 1, got {args.episodes}")
+        boxes = [b.strip() for b in args.box.split(",") if b.strip()]
+        if not boxes or any(b not in ("white", "black") for b in boxes):
+            raise UsageError(f"report: --box takes white, black or white,black, got {args.box!r}")
         results = []
         for env_name in args.envs:
-            attacks = {name: resolve_attack(name, env_name, box=args.box) for name in ATTACK_NAMES}
-            results.append(
-                sweep(env_name, attacks, rates=args.rates, n_episodes=args.episodes, seed=args.seed)
-            )
+            for box in boxes:
+                attacks, missing = {}, {}
+                for name in ATTACK_NAMES:
+                    try:
+                        attacks[name] = resolve_attack(name, env_name, box=box)
+                    except (ValueError, FileNotFoundError) as err:
+                        missing[name] = str(err).splitlines()[0]
+                if not attacks:
+                    print(f"marlsec report: no {box}-box attacker for {env_name}; skipped", file=sys.stderr)
+                    continue
+                block = sweep(env_name, attacks, rates=args.rates, n_episodes=args.episodes, seed=args.seed)
+                results.append({**block, "box": box, "missing": missing})
+        if not results:
+            raise UsageError("report: nothing to measure (no attackers found)")
     paths = write_report(results, args.out)
     print(Path(paths["markdown"]).read_text())
     print(f"written: {', '.join(str(p) for p in paths.values())}")

@@ -132,9 +132,11 @@ def markdown_table(results: Mapping[str, Any]) -> str:
     rates = [row["rate"] for row in next(iter(attacks.values()))["rows"]]
     head = "| attack | " + " | ".join(f"{100 * r:.0f}%" for r in rates) + " |"
     rule = "|---|" + "---|" * len(rates)
+    box_name = results.get("box") or next(iter(attacks.values()))["box"]
     lines = [
-        f"**{env_name}**, {results['episodes']} episodes per cell on seeds {results['seed']}..",
-        f"{results['seed'] + results['episodes'] - 1} (the same episodes in every cell), mean ± 95% CI.",
+        f"**{env_name}, {box_name} box**, {results['episodes']} episodes per cell on seeds",
+        f"{results['seed']}..{results['seed'] + results['episodes'] - 1} (the same episodes in every cell), "
+        "mean ± 95% CI.",
         "",
     ]
     if metric:
@@ -151,7 +153,9 @@ def markdown_table(results: Mapping[str, Any]) -> str:
             drop = "" if row["drop"] is None else f" ({100 * row['drop']:+.1f}%)"
             cells.append(f"{_cell(row['team_reward'])}{drop} [{row['realised_rate']['mean']:.3f}]")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    box = next(iter(attacks.values()))["box"]
+    for name, why in results.get("missing", {}).items():
+        lines.append(f"| {name} | not available: {why} |" + " |" * (len(rates) - 1))
+    box = box_name
     goals = SEED_TABLE2.get(env_name, {}).get(box)
     if goals and metric:
         lines += ["", f"Seed paper's strongest {box}-box cell (Table 2) and our strongest attack:", ""]
@@ -195,7 +199,7 @@ def plot(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> 
                 capsize=3,
                 label=name,
             )
-        ax.set_title(res["env"])
+        ax.set_title(f"{res['env']} ({res.get('box', 'white')} box)")
         ax.set_xlabel("attack rate")
         ax.set_ylabel(metric or "team reward")
         ax.grid(alpha=0.3)

@@ -135,7 +135,9 @@ def attack_zoo(tmp_path, monkeypatch):
 
 def test_report_sweeps_the_zoo_and_writes_table_and_plot(attack_zoo, capsys):
     out = attack_zoo / "report"
-    code = main(["report", "--envs", ENV, "--episodes", "2", "--rates", "0,1", "--out", str(out)])
+    code = main(
+        ["report", "--envs", ENV, "--box", "white", "--episodes", "2", "--rates", "0,1", "--out", str(out)]
+    )
     text, err = capsys.readouterr()
     assert code == 0, err
     assert (out / "attack_rates.png").stat().st_size > 1000 and (out / "results.json").is_file()
