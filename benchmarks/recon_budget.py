@@ -1,0 +1,96 @@
+"""Attack strength of the black box against its reconnaissance budget (issue: 1k, 5k, 20k episodes, or a
+range that fits this machine).
+
+    python benchmarks/recon_budget.py --env simple_spread_v3 --budgets 100,300,1000,3000 [--attack timed]
+
+One reconnaissance run of ``max(budgets) + heldout`` episodes; for each budget the surrogate is fitted on
+its first ``budget`` episodes (same held-out episodes for the diagnostics), the black-box attack is built on
+it (``timed``: calibrated; ``counterfactual``: trained ``--timesteps`` decisions) and measured at 25% and
+100% on the report's test episodes. Prints clone quality, transition error and attack strength per budget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from sb3_marlsec import zoo
+from sb3_marlsec.attacks import make_attack
+from sb3_marlsec.blackbox import RECON_SEED, collect, fit_surrogate
+from sb3_marlsec.blackbox.recon import Reconnaissance
+from sb3_marlsec.demo import default_compromised
+from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
+from sb3_marlsec.report import REPORT_SEED
+
+
+def head(recon: Reconnaissance, n: int, heldout: Reconnaissance) -> Reconnaissance:
+    """The first ``n`` episodes of ``recon`` followed by ``heldout`` (so ``split(n)`` holds them out)."""
+    import numpy as np
+
+    def cat(a: dict, b: dict) -> dict:
+        return {k: np.concatenate([a[k][:n], b[k]]) for k in a}
+
+    return Reconnaissance(
+        recon.env_name,
+        recon.env_kwargs,
+        recon.agents,
+        cat(recon.obs, heldout.obs),
+        cat(recon.acts, heldout.acts),
+        recon.seed,
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--env", default="simple_spread_v3")
+    parser.add_argument("--budgets", default="100,300,1000,3000")
+    parser.add_argument("--heldout", type=int, default=100)
+    parser.add_argument("--attack", choices=("timed", "counterfactual"), default="timed")
+    parser.add_argument("--timesteps", type=int, default=20_000)
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    budgets = sorted(int(b) for b in args.budgets.split(","))
+    team = zoo.load_team("maddpg", args.env)
+    m = default_compromised(args.env)
+    metric = HEADLINE[args.env][0]
+    start = time.perf_counter()
+    everything = collect(args.env, team, n_episodes=budgets[-1] + args.heldout, seed=RECON_SEED)
+    train_all, heldout = everything.split(budgets[-1])
+    took = time.perf_counter() - start
+    print(f"{args.env}: reconnaissance of {budgets[-1] + args.heldout} episodes in {took:.0f} s")
+    columns = f"{'budget':>7} {'acc(pi_m)':>9} {'KL(pi_m)':>8} {'T rmse1':>8} {'fit s':>6}"
+    print(f"{columns}  {args.attack} {metric} at 25% / 100% (realised)")
+    for budget in budgets:
+        start = time.perf_counter()
+        surrogate = fit_surrogate(head(train_all, budget, heldout), m, n_train=budget)
+        fit_s = time.perf_counter() - start
+        attack = make_attack(
+            args.attack,
+            team=f"zoo:maddpg/{args.env}",
+            env_name=args.env,
+            compromised=m,
+            box="black",
+            surrogate=surrogate,
+            rate=1.0 if args.attack == "counterfactual" else 0.25,
+        )
+        attack.learn(args.timesteps) if args.attack == "counterfactual" else attack.learn()
+        rows = evaluate_attack(
+            args.env, attack.team, attack, rates=[0.25, 1.0], n_episodes=args.episodes, seed=REPORT_SEED
+        )
+        own = surrogate.report["clones"][m]
+        cells = " / ".join(f"{r.metrics[metric]} ({r.realised_rate.mean:.3f})" for r in rows)
+        rmse = surrogate.report["transition_rmse"]["1"]
+        print(
+            f"{budget:>7} {own['accuracy']:>9.3f} {own['kl']:>8.3f} {rmse:>8.4f} {fit_s:>6.0f}  {cells}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
