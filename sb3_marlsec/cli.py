@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
     p.add_argument("--no-tensorboard", action="store_true")
-    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
     p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
 
     p = sub.add_parser("recon", help="black box: reconnaissance, BC clones and the transition model")
@@ -92,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heldout", type=int, default=100, help="further episodes for the diagnostics")
     p.add_argument("--seed", type=int, default=5_000_000_000, help="first reconnaissance episode's seed")
     p.add_argument("--out", help="surrogate file (default runs/recon/<env>/<compromised>/surrogate.npz)")
-    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
 
     p = sub.add_parser("evaluate", help="measure attacks at several attack rates")
     env_arg(p)
@@ -106,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="F", help="also write the results as JSON")
     p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
     p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
 
     p = sub.add_parser("report", help="write the Table-2-style markdown and plot")
     p.add_argument(
@@ -120,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=4_000_000_000, help="first evaluation episode's seed")
     p.add_argument("--out", default="reports", help="folder for report.md, attack_rates.png, results.json")
     p.add_argument("--results", metavar="F", help="re-render a results.json instead of measuring")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
 
     p = sub.add_parser("enjoy", help="replay an attacked episode")
     env_arg(p)
@@ -129,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=4_000_000_000, help="the episode's seed")
     p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
     p.add_argument("--gif", metavar="F", help="write the episode as an animated GIF")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
 
     p = sub.add_parser("zoo", help="the pretrained zoo")
     zoo_sub = p.add_subparsers(dest="zoo_command", required=True, parser_class=_Parser)
@@ -145,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/demo")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
     return parser
 
 
@@ -273,6 +277,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from sb3_marlsec.report import resolve_attack
     from sb3_marlsec.serialization import atomic_write_bytes
 
+    _threads("evaluate", args.threads)
     names = list(ATTACK_NAMES) if args.attack == "all" else [args.attack]
     if args.source and len(names) > 1:
         raise UsageError("evaluate: --from needs one --attack, not all")
@@ -331,6 +336,7 @@ def _report(args: argparse.Namespace) -> int:
     from sb3_marlsec.attacks import ATTACK_NAMES
     from sb3_marlsec.report import resolve_attack, sweep, write_report
 
+    _threads("report", args.threads)
     if args.results:
         results = json.loads(Path(args.results).read_text())
     else:
@@ -369,6 +375,7 @@ def _enjoy(args: argparse.Namespace) -> int:
     from sb3_marlsec.report import resolve_attack
     from sb3_marlsec.wrappers.timing import check_rate
 
+    _threads("enjoy", args.threads)
     attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source)
     attack.rate = check_rate(args.rate)
     episode = replay(attack, seed=args.seed, render=bool(args.gif))
@@ -391,6 +398,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     if args.timesteps < 1 or args.episodes < 1:
         raise UsageError("demo: --timesteps and --episodes must be >= 1")
+    _threads("demo", args.threads)
     results = run_demo(
         env_name=args.env,
         team=args.team,
