@@ -30,7 +30,7 @@ DEFAULT_TABLE_EPISODES = 40
 #: Rates whose threshold is refined after the table (the columns of the seed's Table 2 between 0 and 1).
 ANCHOR_RATES = (0.25, 0.5, 0.75)
 #: Episodes per refinement measurement, refinement rounds, and the tolerance that stops them.
-ANCHOR_EPISODES, ANCHOR_ROUNDS, ANCHOR_TOLERANCE = 600, 3, 0.01
+ANCHOR_EPISODES, ANCHOR_ROUNDS, ANCHOR_TOLERANCE = 2000, 2, 0.01
 
 
 def calibrate_clean(attack: Any, timing: StrategicTiming, n_episodes: int) -> None:
