@@ -53,6 +53,9 @@ def main() -> None:
     parser.add_argument("--timesteps", type=int, default=20_000)
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--anchor-episodes", type=int, default=300, help="timed: calibration of the 25% threshold"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     budgets = sorted(int(b) for b in args.budgets.split(","))
@@ -78,6 +81,7 @@ def main() -> None:
             box="black",
             surrogate=surrogate,
             rate=1.0 if args.attack == "counterfactual" else 0.25,
+            **({} if args.attack == "counterfactual" else {"anchor_episodes": args.anchor_episodes}),
         )
         attack.learn(args.timesteps) if args.attack == "counterfactual" else attack.learn()
         rows = evaluate_attack(
