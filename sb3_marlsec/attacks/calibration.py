@@ -30,7 +30,7 @@ DEFAULT_TABLE_EPISODES = 40
 #: Rates whose threshold is refined after the table (the columns of the seed's Table 2 between 0 and 1).
 ANCHOR_RATES = (0.25, 0.5, 0.75)
 #: Episodes per refinement measurement, refinement rounds, and the tolerance that stops them.
-ANCHOR_EPISODES, ANCHOR_ROUNDS, ANCHOR_TOLERANCE = 2000, 2, 0.01
+ANCHOR_EPISODES, ANCHOR_ROUNDS, ANCHOR_TOLERANCE = 2000, 3, 0.005
 
 
 def calibrate_clean(attack: Any, timing: StrategicTiming, n_episodes: int) -> None:
@@ -92,27 +92,36 @@ def refine_anchors(
     rounds: int = ANCHOR_ROUNDS,
     tolerance: float = ANCHOR_TOLERANCE,
 ) -> dict[float, tuple[float, float]]:
-    """For each rate ``p``, ask the table for the rate ``q`` (first ``q = p``), measure what its threshold
-    realises, move ``q`` by the error and repeat; keep the closest threshold as ``p``'s anchor.
+    """For each rate ``p``: the table's threshold for ``p``, then secant steps on the measured
+    (threshold, realised rate) points (the first step moves the table query by the error), each measured
+    on the same ``n_episodes`` episodes; the threshold whose measured rate is closest to ``p`` is ``p``'s
+    anchor.
 
     :returns: ``{p: (beta, realised)}`` as measured on episodes ``first_seed..``.
     """
     if timing.rate_table is None:
         raise RuntimeError("measure the rate table first (measure_rate_table)")
     betas, realised = timing.rate_table
+
+    def from_table(q: float) -> float:
+        return float(np.interp(np.clip(q, 0.0, 1.0), realised[::-1], betas[::-1]))
+
     out = {}
     for rate in rates:
-        query, best = rate, None
+        points: list[tuple[float, float]] = []
+        beta = from_table(rate)
         for _ in range(rounds):
-            beta = float(np.interp(np.clip(query, 0.0, 1.0), realised[::-1], betas[::-1]))
-            got = _realised(attack, timing, beta, n_episodes, first_seed)
-            if best is None or abs(got - rate) < abs(best[1] - rate):
-                best = (beta, got)
-            if abs(got - rate) <= tolerance:
+            points.append((beta, _realised(attack, timing, beta, n_episodes, first_seed)))
+            if abs(points[-1][1] - rate) <= tolerance:
                 break
-            query += rate - got
-        assert best is not None
-        out[rate] = best
+            if len(points) == 1:
+                beta = from_table(rate + (rate - points[0][1]))
+            else:  # secant through the two measured points closest to the target rate
+                (b1, r1), (b2, r2) = sorted(points, key=lambda pt: abs(pt[1] - rate))[:2]
+                beta = b1 + (rate - r1) * (b2 - b1) / (r2 - r1) if r2 != r1 else from_table(rate)
+                lo, hi = float(betas.min()), float(betas.max())
+                beta = float(np.clip(beta, lo, hi))
+        out[rate] = min(points, key=lambda pt: abs(pt[1] - rate))
     for rate, (beta, _) in out.items():
         timing.set_anchor(rate, beta)
     return out
