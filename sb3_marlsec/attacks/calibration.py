@@ -41,26 +41,10 @@ def calibrate_clean(attack: Any, timing: StrategicTiming, n_episodes: int) -> No
 
 def measure_rate_table(attack: Any, timing: StrategicTiming, n_episodes: int, first_seed: int) -> None:
     """Play ``attack`` (whose timing is ``timing``) at each threshold; store the realised rates."""
-    from sb3_marlsec.evaluation.team_eval import run_episodes  # evaluation sits above attacks
-
     if timing.c_samples is None:
         raise RuntimeError("measure the clean c sample first (calibrate_clean)")
     betas = np.unique(np.quantile(timing.c_samples, np.linspace(0.0, 1.0, RATE_TABLE_POINTS)))
-    realised = []
-    try:
-        for beta in betas:
-            timing.fixed_beta = float(beta)
-            stats = run_episodes(
-                attack.env_name,
-                attack.team,
-                n_episodes=n_episodes,
-                seed=first_seed,
-                attack=attack,
-                env_kwargs=attack.env_kwargs,
-            )
-            realised.append(float(np.mean(stats.attacked_fraction)))
-    finally:
-        timing.fixed_beta = None
+    realised = [_realised(attack, timing, float(beta), n_episodes, first_seed) for beta in betas]
     timing.set_rate_table(betas, np.asarray(realised))
 
 
