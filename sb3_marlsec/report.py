@@ -67,6 +67,8 @@ def resolve_attack(
         attack = zoo.load_attack(name, env_name, box=box)
         if team is not None:
             attack = load_attack(zoo.verified_path(zoo.get_entry(f"{name}-{box}/{env_name}")), team=team)
+    elif name == "zero_sum" and box == "black":
+        raise ValueError("the black-box zero_sum attack needs a reward recovered by AIRL, not built yet")
     elif name in LEARNED_OBJECTIVES:
         raise ValueError(
             f"the zoo has no {name}-{box}/{env_name} attacker: train one with `marlsec train --attack {name} "
@@ -145,6 +147,8 @@ def markdown_table(results: Mapping[str, Any]) -> str:
         for name, block in attacks.items():
             cells = [_cell(row["metrics"][metric]) for row in block["rows"]]
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        for name, why in results.get("missing", {}).items():
+            lines.append(f"| {name} | not available: {why} |" + " |" * (len(rates) - 1))
         lines.append("")
     lines += ["Team reward (drop vs. rate 0) [realised attack rate]:", "", head, rule]
     for name, block in attacks.items():
@@ -153,8 +157,6 @@ def markdown_table(results: Mapping[str, Any]) -> str:
             drop = "" if row["drop"] is None else f" ({100 * row['drop']:+.1f}%)"
             cells.append(f"{_cell(row['team_reward'])}{drop} [{row['realised_rate']['mean']:.3f}]")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    for name, why in results.get("missing", {}).items():
-        lines.append(f"| {name} | not available: {why} |" + " |" * (len(rates) - 1))
     box = box_name
     goals = SEED_TABLE2.get(env_name, {}).get(box)
     if goals and metric:
