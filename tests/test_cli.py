@@ -34,7 +34,7 @@ def test_zoo_list_prints_the_table(capsys):
         ),
         (
             ["evaluate", "--env", "simple_spread_v3", "--attack", "zero_sum", "--box", "black"],
-            "the zoo has no zero_sum-black",
+            "needs a reward recovered by AIRL",
         ),
         (["train", "--attack", "timed", "--env", "simple_v3", "--box", "black"], "no surrogate at"),
         (["recon", "--env", "simple_spread_v3", "--episodes", "1"], "--episodes must be >= 2"),
