@@ -37,7 +37,7 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_marlsec.attacks import ATTACK_NAMES, Attack, LearnedAttack, make_attack
+from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, Attack, LearnedAttack, make_attack
 from sb3_marlsec.attacks.learned import ATTACK_KEYS, RUN_KEYS
 from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
@@ -204,6 +204,7 @@ def train_attack(
 
     if attack not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {attack!r}; valid: {list(ATTACK_NAMES)}")
+    learned = attack in LEARNED_OBJECTIVES
     out = Path(out) if out is not None else default_attack_out(attack, box, env_name, seed)
     has_checkpoint = (out / "checkpoint.zip").exists() or (out / "attack.npz").exists()
     if has_checkpoint and not resume:
@@ -221,7 +222,6 @@ def train_attack(
     else:
         team = team if team is not None else default_team(env_name)
         compromised = compromised or default_compromised(env_name)
-        learned = attack in ("counterfactual", "zero_sum")
         config = load_hyperparams(algo.lower(), env_name, dict(overrides or {})) if learned else {}
         run = {**RUN_DEFAULTS, **{k: config.pop(k) for k in RUN_KEYS if k in config}}
         attack_kwargs = {k: config.pop(k) for k in ATTACK_KEYS if k in config}
@@ -247,7 +247,6 @@ def train_attack(
     given_overrides = dict(overrides or {})
     if timesteps is not None:
         given_overrides["n_timesteps"] = int(timesteps)
-    learned = attack in ("counterfactual", "zero_sum")
     kwargs = dict(hyperparams)
     if learned:
         kwargs = {"seed": seed, "algo": algo, "hyperparams": hyperparams, **attack_kwargs}

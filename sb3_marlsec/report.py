@@ -64,9 +64,7 @@ def resolve_attack(
             raise FileNotFoundError(f"no saved attack at {str(path)!r}")
         attack = load_attack(path, team=team)
     elif f"{name}-{box}/{env_name}" in {e.id for e in zoo.list()}:
-        attack = zoo.load_attack(name, env_name, box=box)
-        if team is not None:
-            attack = load_attack(zoo.verified_path(zoo.get_entry(f"{name}-{box}/{env_name}")), team=team)
+        attack = zoo.load_attack(name, env_name, box=box, team=team)
     elif name == "zero_sum" and box == "black":
         raise ValueError("the black-box zero_sum attack needs a reward recovered by AIRL, not built yet")
     elif name in LEARNED_OBJECTIVES:

@@ -125,14 +125,22 @@ def load_team(algo: str, env: str, *, root: str | os.PathLike[str] | None = None
 
 
 def load_attack(
-    attack: str, env: str, *, box: str = "white", root: str | os.PathLike[str] | None = None
+    attack: str,
+    env: str,
+    *,
+    box: str = "white",
+    team: Any = None,
+    root: str | os.PathLike[str] | None = None,
 ) -> Any:
-    """Load the zoo's ``attack`` attacker for ``env`` in ``box``, sha256-checked, never unpickled."""
+    """Load the zoo's ``attack`` attacker for ``env`` in ``box``, sha256-checked, never unpickled.
+
+    :param team: the victims; default: the zoo team the attacker was trained against.
+    """
     entry = get_entry(f"{attack}-{box}/{env}", kind="attack", root=root)
     path = verified_path(entry)
     from sb3_marlsec.attacks import load_attack as load_attack_file  # attacks build on the zoo, not back
 
-    return load_attack_file(path)
+    return load_attack_file(path, team=team)
 
 
 def add_entry(

@@ -33,10 +33,44 @@ ANCHOR_RATES = (0.25, 0.5, 0.75)
 ANCHOR_EPISODES, ANCHOR_ROUNDS, ANCHOR_TOLERANCE = 2000, 3, 0.005
 
 
+#: Keys of a strategic timing's arrays in a saved attack.
+TIMING_ARRAYS = ("c_samples", "rate_table", "anchors")
+
+
 def calibrate_clean(attack: Any, timing: StrategicTiming, n_episodes: int) -> None:
-    """``c`` of the attack's compromised agent on ``n_episodes`` clean episodes, into ``timing``."""
+    """``c`` of the attack's compromised agent on ``n_episodes`` clean episodes, into ``timing``; a
+    black-box attack takes its surrogate's ``c`` sample (the ``pi_m`` clone on reconnaissance) instead."""
+    if attack.surrogate is not None:
+        timing.set_c_samples(attack.surrogate.c_samples)
+        return
     env = make_env(attack.env_name, **attack.env_kwargs)
     timing.calibrate(env, attack.team, attack.compromised, n_episodes=n_episodes, seed=CALIBRATION_SEED)
+
+
+def calibrate_under_attack(attack: Any, timing: StrategicTiming) -> None:
+    """The rate table, then the anchors, with the attack's ``table_episodes``/``anchor_episodes`` on the
+    calibration seeds after its clean ones."""
+    first = CALIBRATION_SEED + attack.calibration_episodes
+    measure_rate_table(attack, timing, attack.table_episodes, first)
+    if attack.anchor_episodes > 0:
+        refine_anchors(attack, timing, first + attack.table_episodes, n_episodes=attack.anchor_episodes)
+
+
+def timing_arrays(timing: Any, prefix: str = "") -> dict[str, np.ndarray]:
+    """A strategic timing's calibration as saved arrays (nothing for a Bernoulli timing)."""
+    values = {key: getattr(timing, key, None) for key in TIMING_ARRAYS}
+    return {prefix + key: value for key, value in values.items() if value is not None}
+
+
+def restore_timing(timing: Any, arrays: dict[str, np.ndarray], prefix: str = "") -> None:
+    """Put :func:`timing_arrays`' arrays back into a strategic ``timing`` (no-op for a Bernoulli one)."""
+    if not isinstance(timing, StrategicTiming) or prefix + "c_samples" not in arrays:
+        return
+    timing.set_c_samples(arrays[prefix + "c_samples"])
+    if prefix + "rate_table" in arrays:
+        timing.set_rate_table(*arrays[prefix + "rate_table"])
+    if prefix + "anchors" in arrays:
+        timing.anchors = np.asarray(arrays[prefix + "anchors"], dtype=np.float64)
 
 
 def measure_rate_table(attack: Any, timing: StrategicTiming, n_episodes: int, first_seed: int) -> None:

@@ -26,12 +26,12 @@ from stable_baselines3.common.policies import BasePolicy
 from sb3_marlsec.attacks.base import Attack
 from sb3_marlsec.attacks.calibration import (
     ANCHOR_EPISODES,
-    CALIBRATION_SEED,
     DEFAULT_CALIBRATION_EPISODES,
     DEFAULT_TABLE_EPISODES,
     calibrate_clean,
-    measure_rate_table,
-    refine_anchors,
+    calibrate_under_attack,
+    restore_timing,
+    timing_arrays,
 )
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.hyperparams import hyperparams_dir, load_hyperparams, make_action_noise
@@ -169,9 +169,7 @@ class LearnedAttack(Attack):
             raise ValueError(f"total_timesteps must be >= 1, got {total_timesteps}")
         strategic = isinstance(self.timing, StrategicTiming)
         if strategic:  # G_m attacks where the attack will: its own copy of the calibrated timing
-            if self.timing.c_samples is None and self.surrogate is not None:
-                self.timing.set_c_samples(self.surrogate.c_samples)
-            elif self.timing.c_samples is None:
+            if self.timing.c_samples is None:
                 calibrate_clean(self, self.timing, self.calibration_episodes)
             gm_timing = StrategicTiming(self.rate, self.timing.c_samples, self.timing.rate_table)
             gm_timing.bind(self.model, self.compromised)
@@ -196,12 +194,7 @@ class LearnedAttack(Attack):
             self.num_timesteps += self.learner.num_timesteps - before
             self.sync_policy()
         if strategic:
-            first = CALIBRATION_SEED + self.calibration_episodes
-            measure_rate_table(self, self.timing, self.table_episodes, first)
-            if self.anchor_episodes > 0:
-                refine_anchors(
-                    self, self.timing, first + self.table_episodes, n_episodes=self.anchor_episodes
-                )
+            calibrate_under_attack(self, self.timing)
         return self
 
     def sync_policy(self) -> None:
@@ -235,9 +228,7 @@ class LearnedAttack(Attack):
         }
         meta["surrogate"], arrays = self._surrogate_arrays()
         arrays.update({k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()})
-        for key in ("c_samples", "rate_table", "anchors"):
-            if getattr(self.timing, key, None) is not None:
-                arrays[f"timing/{key}"] = getattr(self.timing, key)
+        arrays.update(timing_arrays(self.timing, prefix="timing/"))
         return save_artifact(path, meta, arrays)
 
     @classmethod
@@ -255,12 +246,7 @@ class LearnedAttack(Attack):
             table_episodes=meta.get("table_episodes", DEFAULT_TABLE_EPISODES),
             anchor_episodes=meta.get("anchor_episodes", 0),
         )
-        if isinstance(attack.timing, StrategicTiming) and "timing/c_samples" in arrays:
-            attack.timing.c_samples = np.sort(arrays["timing/c_samples"])
-            if "timing/rate_table" in arrays:
-                attack.timing.set_rate_table(*arrays["timing/rate_table"])
-            if "timing/anchors" in arrays:
-                attack.timing.anchors = arrays["timing/anchors"]
+        restore_timing(attack.timing, arrays, prefix="timing/")
         policy = _policy_from_spec(meta["policy"])
         weights = {k: v for k, v in arrays.items() if not k.startswith(("timing/", "surrogate/"))}
         policy.load_state_dict({k: th.as_tensor(v) for k, v in weights.items()})

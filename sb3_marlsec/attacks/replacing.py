@@ -22,14 +22,15 @@ from sb3_marlsec.attacks.calibration import (
     DEFAULT_CALIBRATION_EPISODES,
     DEFAULT_TABLE_EPISODES,
     calibrate_clean,
-    measure_rate_table,
-    refine_anchors,
+    calibrate_under_attack,
+    restore_timing,
+    timing_arrays,
 )
 from sb3_marlsec.attacks.replacement import REPLACEMENTS, least_likely, uniform
 from sb3_marlsec.serialization import save_artifact
 from sb3_marlsec.teams.base import Team
 from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
-from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming, Timing
+from sb3_marlsec.wrappers.timing import StrategicTiming, Timing, make_timing
 
 
 class ReplacingAttack(Attack):
@@ -95,14 +96,8 @@ class ReplacingAttack(Attack):
         thresholds realises under this attack), and the anchors at the reported rates."""
         if not isinstance(self.timing, StrategicTiming):
             return self
-        if self.surrogate is not None:  # black box: c of the pi_m clone on reconnaissance observations
-            self.timing.set_c_samples(self.surrogate.c_samples)
-        else:
-            calibrate_clean(self, self.timing, self.calibration_episodes)
-        first = CALIBRATION_SEED + self.calibration_episodes
-        measure_rate_table(self, self.timing, self.table_episodes, first)
-        if self.anchor_episodes > 0:
-            refine_anchors(self, self.timing, first + self.table_episodes, n_episodes=self.anchor_episodes)
+        calibrate_clean(self, self.timing, self.calibration_episodes)
+        calibrate_under_attack(self, self.timing)
         return self
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -117,25 +112,14 @@ class ReplacingAttack(Attack):
             "anchor_episodes": self.anchor_episodes,
             "calibration_seed": CALIBRATION_SEED,
         }
-        surrogate_meta, arrays = self._surrogate_arrays()
-        meta["surrogate"] = surrogate_meta
-        if samples is not None:
-            arrays["c_samples"] = samples
-        table = getattr(self.timing, "rate_table", None)
-        if table is not None:
-            arrays["rate_table"] = table
-        if getattr(self.timing, "anchors", None) is not None:
-            arrays["anchors"] = self.timing.anchors
+        meta["surrogate"], arrays = self._surrogate_arrays()
+        arrays.update(timing_arrays(self.timing))
         return save_artifact(path, meta, arrays)
 
     @classmethod
     def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> ReplacingAttack:
-        if meta["timing"] == StrategicTiming.name:
-            timing: Timing = StrategicTiming(
-                meta["rate"], arrays.get("c_samples"), arrays.get("rate_table"), arrays.get("anchors")
-            )
-        else:
-            timing = BernoulliTiming(meta["rate"])
+        timing: Timing = make_timing(meta["timing"], meta["rate"])
+        restore_timing(timing, arrays)
         return cls(
             **cls._saved_kwargs(meta, team, arrays),
             timing=timing,
