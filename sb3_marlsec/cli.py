@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
     p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
 
-    p = sub.add_parser("recon", help="black box: reconnaissance, BC clones and the transition model")
+    p = sub.add_parser("recon", help="black box: reconnaissance, BC clones, the transition model and the AIRL reward")
     env_arg(p)
     p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
@@ -92,6 +92,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heldout", type=int, default=100, help="further episodes for the diagnostics")
     p.add_argument("--seed", type=int, default=5_000_000_000, help="first reconnaissance episode's seed")
     p.add_argument("--out", help="surrogate file (default runs/recon/<env>/<compromised>/surrogate.npz)")
+    p.add_argument(
+        "--airl-timesteps",
+        type=int,
+        default=0,
+        help="recover the team's reward with AIRL, its PPO generator playing this many steps (0: no AIRL; "
+        "the black-box zero_sum attack needs it)",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
 
     p = sub.add_parser("evaluate", help="measure attacks at several attack rates")
@@ -260,8 +267,16 @@ def _recon(args: argparse.Namespace) -> int:
     team = as_team(args.team or default_team(args.env), make_env(args.env))
     if compromised not in team.agents:
         raise UsageError(f"recon: unknown --compromised {compromised!r}; valid: {team.agents}")
+    if args.airl_timesteps < 0:
+        raise UsageError(f"recon: --airl-timesteps must be >= 0, got {args.airl_timesteps}")
     surrogate = build_surrogate(
-        args.env, team, compromised, n_episodes=args.episodes, heldout_episodes=args.heldout, seed=args.seed
+        args.env,
+        team,
+        compromised,
+        n_episodes=args.episodes,
+        heldout_episodes=args.heldout,
+        seed=args.seed,
+        airl_timesteps=args.airl_timesteps,
     )
     out = surrogate.save(args.out or default_surrogate_path(args.env, compromised))
     print(json.dumps(surrogate.report, indent=2))

@@ -65,8 +65,6 @@ def resolve_attack(
         attack = load_attack(path, team=team)
     elif f"{name}-{box}/{env_name}" in {e.id for e in zoo.list()}:
         attack = zoo.load_attack(name, env_name, box=box, team=team)
-    elif name == "zero_sum" and box == "black":
-        raise ValueError("the black-box zero_sum attack needs a reward recovered by AIRL, not built yet")
     elif name in LEARNED_OBJECTIVES:
         raise ValueError(
             f"the zoo has no {name}-{box}/{env_name} attacker: train one with `marlsec train --attack {name} "

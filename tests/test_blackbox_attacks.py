@@ -5,9 +5,12 @@ import pytest
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 import sb3_marlsec.attacks.learned as learned_module
+import sb3_marlsec.blackbox.recon as recon_module
+import sb3_marlsec.blackbox.reward as reward_module
 from sb3_marlsec import zoo
 from sb3_marlsec.attacks import load_attack, make_attack
 from sb3_marlsec.blackbox import Surrogate, build_surrogate
+from sb3_marlsec.blackbox.reward import GeneratorEnv, joint_vector
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_attack
 from sb3_marlsec.teams.base import Team
@@ -142,3 +145,95 @@ def test_black_box_zero_sum_needs_airl(surrogate):
         make_attack(
             "random", team=team, env_name=ENV, compromised="agent_1", box="black", surrogate=surrogate
         )
+
+
+TINY_AIRL = {
+    "n_envs": 2,
+    "demo_batch_size": 64,
+    "gen_replay_buffer_capacity": 128,
+    "n_disc_updates_per_round": 1,
+    "reward_hid_sizes": (8,),
+    "potential_hid_sizes": (8,),
+    "ppo": {"n_steps": 64, "batch_size": 64, "n_epochs": 1},
+}
+
+
+def noisy_env(name, **kwargs):
+    return NoisyRewards(make_env(name, **kwargs))
+
+
+@pytest.fixture(scope="module")
+def airl_surrogate():
+    """A surrogate with an AIRL reward, built from an env whose rewards are noise and hidden victims."""
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    with pytest.MonkeyPatch.context() as mp:
+        for module in (recon_module, reward_module):
+            mp.setattr(module, "make_env", noisy_env)
+        return build_surrogate(
+            ENV,
+            team,
+            "agent_0",
+            n_episodes=20,
+            heldout_episodes=5,
+            bc_epochs=1,
+            transition_epochs=1,
+            transition_arch=(16,),
+            airl_timesteps=256,
+            airl_config=TINY_AIRL,
+            reward_eval_episodes=2,
+        )
+
+
+def test_generator_env_passes_sb3_check_env():
+    from stable_baselines3.common.env_checker import check_env
+
+    env = GeneratorEnv(ENV, HiddenTeam(zoo.load_team("random", ENV)), "agent_0")
+    check_env(env)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (54,) and env.action_space.shape == (5,)
+    with pytest.raises(ValueError, match=r"unknown compromised agent 'agent_9'; valid: \['agent_0'"):
+        GeneratorEnv(ENV, zoo.load_team("random", ENV), "agent_9")
+
+
+def test_airl_reward_reports_and_round_trips(airl_surrogate, tmp_path):
+    reward = airl_surrogate.reward
+    assert reward is not None and reward.report["airl_timesteps"] == 256
+    corr = reward.report["correlation"]
+    assert corr["clean"]["transitions"] == 2 * 25 and "pearson" in corr["random_m"]
+    assert not any(p.requires_grad for p in reward.net.parameters())
+    again = Surrogate.load(airl_surrogate.save(tmp_path / "s.npz"))
+    states = np.random.default_rng(0).normal(size=(4, 54)).astype(np.float32)
+    acts = np.full((4, 5), 0.2, np.float32)
+    assert np.array_equal(again.reward.predict(states, acts, states), reward.predict(states, acts, states))
+
+
+def test_black_box_zero_sum_trains_on_the_airl_reward_not_the_env(airl_surrogate, monkeypatch, tmp_path):
+    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    attack = make_attack(
+        "zero_sum",
+        team=team,
+        env_name=ENV,
+        compromised="agent_0",
+        box="black",
+        surrogate=airl_surrogate,
+        hyperparams=TINY_LEARNER,
+    )
+    gm = attack.gm
+    assert gm.objective.boxes == ("black",)
+    gm.reset(seed=0)
+    for _ in range(3):
+        before = dict(gm.joint_obs)
+        _, reward, _, _, info = gm.step(gm.action_space.sample())
+        state = joint_vector(before, airl_surrogate.reward.agents)
+        after = joint_vector(gm.joint_obs, airl_surrogate.reward.agents)
+        expected = -airl_surrogate.reward.predict(state[None], info["actions"]["agent_0"][None], after[None])[0]
+        assert reward == pytest.approx(expected, rel=1e-5)
+    attack.learn(80)
+    assert attack.num_timesteps == 80
+    loaded = load_attack(attack.save(tmp_path / "zs.npz"), team=team)
+    assert loaded.box == "black" and loaded.surrogate.reward is not None
+    obs, _ = make_env(ENV).reset(seed=1)
+    a1, _ = attack.act(obs, team.act(obs))
+    a2, _ = loaded.act(obs, team.act(obs))
+    assert np.array_equal(a1, a2)

@@ -134,10 +134,15 @@ class LearnedAttack(Attack):
             from sb3_marlsec.blackbox.surrogate import ModelCounterfactualKL
 
             return ModelCounterfactualKL(self.surrogate)
-        raise ValueError(
-            f"the black-box {self.objective} attack needs a reward recovered by AIRL, which this version "
-            "does not have yet; black-box attacks available: random, timed, counterfactual"
-        )
+        if self.surrogate.reward is None:
+            raise ValueError(
+                f"the black-box {self.objective} attack needs a reward recovered by AIRL and this surrogate "
+                "has none: rebuild it with `marlsec recon --airl-timesteps N` "
+                "(build_surrogate(..., airl_timesteps=N))"
+            )
+        from sb3_marlsec.blackbox.reward import RecoveredZeroSum
+
+        return RecoveredZeroSum(self.surrogate.reward)
 
     def _config(self) -> dict[str, Any]:
         algo = self.algo_class.__name__.lower()

@@ -1,7 +1,8 @@
 """The black-box attacker's knowledge of the victims, all learned from reconnaissance (seed Sec. 3.2).
 
 :func:`build_surrogate` collects clean episodes, clones ``pi_m`` and the teammates ``rho_j(a_j | o_j, a_m)``
-(Eq. 7) with imitation's BC, and fits ``T_Phi`` (Eq. 6). The result, a :class:`Surrogate`, is what the
+(Eq. 7) with imitation's BC, fits ``T_Phi`` (Eq. 6) and, on request, recovers the team's reward with AIRL
+(:mod:`.reward`). The result, a :class:`Surrogate`, is what the
 black-box attacks read where the white-box ones read the team: :class:`SurrogateTeam` stands in for
 ``pi_m`` (timing and least-likely replacement), and the counterfactual objective rolls ``T_Phi`` forward
 with the clones (:class:`ModelCounterfactualKL`). The victims themselves are only ever *played*
@@ -19,6 +20,7 @@ import numpy as np
 
 from sb3_marlsec.blackbox.clones import Clone, clone_agent, evaluate_clone
 from sb3_marlsec.blackbox.recon import RECON_SEED, Reconnaissance, collect
+from sb3_marlsec.blackbox.reward import RecoveredReward, evaluate_recovered_reward, fit_recovered_reward
 from sb3_marlsec.blackbox.transition import TransitionModel, evaluate_transition_model, fit_transition_model
 from sb3_marlsec.envs import default_team_agents
 from sb3_marlsec.serialization import load_artifact, save_artifact
@@ -42,6 +44,7 @@ class Surrogate:
         conditional on ``m``'s action.
     :param c_samples: ``c(s)`` of the ``pi_m`` clone on clean reconnaissance observations.
     :param report: held-out diagnostics (clone accuracy/KL, transition RMSE) and the budget.
+    :param reward: the AIRL reward ``g`` (the black-box zero-sum attack needs it), or None.
     """
 
     env_name: str
@@ -51,6 +54,7 @@ class Surrogate:
     transition: TransitionModel
     c_samples: np.ndarray
     report: dict[str, Any] = field(default_factory=dict)
+    reward: RecoveredReward | None = None
 
     def own_probs(self, obs_m: np.ndarray) -> np.ndarray:
         """``pi_m(.|o_m)`` estimated, ``[N, d] -> [N, k]``."""
@@ -78,8 +82,12 @@ class Surrogate:
             "transition": {k: getattr(self.transition, k) for k in ("obs_dims", "act_dims", "net_arch")}
             | {"agents": list(self.transition.agents)},
             "report": self.report,
+            "reward": None,
         }
         arrays = {"c_samples": self.c_samples}
+        if self.reward is not None:
+            meta["reward"], reward_arrays = self.reward.to_artifact()
+            arrays.update({f"reward/{k}": v for k, v in reward_arrays.items()})
         for agent, clone in self.clones.items():
             arrays.update({f"clone/{agent}/{k}": v for k, v in clone.arrays().items()})
         arrays.update({f"transition/{k}": v.numpy() for k, v in self.transition.state_dict().items()})
@@ -105,6 +113,12 @@ class Surrogate:
         transition.eval()
         for param in transition.parameters():
             param.requires_grad_(False)
+        reward = None
+        if meta.get("reward") is not None:
+            prefix = "reward/"
+            reward = RecoveredReward.from_artifact(
+                meta["reward"], {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+            )
         return cls(
             meta["env_name"],
             meta["compromised"],
@@ -113,6 +127,7 @@ class Surrogate:
             transition,
             arrays["c_samples"],
             meta["report"],
+            reward,
         )
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -138,13 +153,18 @@ def build_surrogate(
     transition_epochs: int = 30,
     transition_arch: tuple[int, ...] = (128, 128),
     env_kwargs: dict[str, Any] | None = None,
+    airl_timesteps: int = 0,
+    airl_config: dict[str, Any] | None = None,
+    reward_eval_episodes: int = 100,
 ) -> Surrogate:
-    """Reconnaissance (``n_episodes`` for fitting, ``heldout_episodes`` more for the diagnostics), clones
-    and ``T_Phi``. ``team`` is only played (``team.act``), never read."""
+    """Reconnaissance (``n_episodes`` for fitting, ``heldout_episodes`` more for the diagnostics), clones,
+    ``T_Phi`` and, if ``airl_timesteps > 0``, the AIRL reward (its generator plays ``m`` against the team
+    for that many steps; ``reward_eval_episodes`` diagnose it). ``team`` is only played (``team.act``),
+    never read."""
     recon = collect(
         env_name, team, n_episodes=n_episodes + heldout_episodes, seed=seed, env_kwargs=env_kwargs
     )
-    return fit_surrogate(
+    surrogate = fit_surrogate(
         recon,
         compromised,
         n_train=n_episodes,
@@ -152,6 +172,16 @@ def build_surrogate(
         transition_epochs=transition_epochs,
         transition_arch=transition_arch,
     )
+    if airl_timesteps > 0:
+        train, _ = recon.split(n_episodes)
+        reward = fit_recovered_reward(train, compromised, team, timesteps=airl_timesteps, config=airl_config)
+        if reward_eval_episodes > 0:
+            reward.report["correlation"] = evaluate_recovered_reward(
+                reward, env_name, team, n_episodes=reward_eval_episodes, env_kwargs=env_kwargs
+            )
+        surrogate.reward = reward
+        surrogate.report["reward"] = reward.report
+    return surrogate
 
 
 def fit_surrogate(
