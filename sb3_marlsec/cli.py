@@ -84,7 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
     p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
 
-    p = sub.add_parser("recon", help="black box: reconnaissance, BC clones, the transition model and the AIRL reward")
+    p = sub.add_parser(
+        "recon", help="black box: reconnaissance, BC clones, the transition model and the AIRL reward"
+    )
     env_arg(p)
     p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
@@ -262,13 +264,13 @@ def _recon(args: argparse.Namespace) -> int:
         raise UsageError(
             f"recon: --episodes must be >= 2 and --heldout >= 1, got {args.episodes}, {args.heldout}"
         )
+    if args.airl_timesteps < 0:
+        raise UsageError(f"recon: --airl-timesteps must be >= 0, got {args.airl_timesteps}")
     _threads("recon", args.threads)
     compromised = args.compromised or default_compromised(args.env)
     team = as_team(args.team or default_team(args.env), make_env(args.env))
     if compromised not in team.agents:
         raise UsageError(f"recon: unknown --compromised {compromised!r}; valid: {team.agents}")
-    if args.airl_timesteps < 0:
-        raise UsageError(f"recon: --airl-timesteps must be >= 0, got {args.airl_timesteps}")
     surrogate = build_surrogate(
         args.env,
         team,

@@ -184,10 +184,15 @@ def main() -> None:
             f"held-out accuracy {c['accuracy']:.3f}, mean KL to the recorded policy {c['kl']:.3f} ({c['samples']} steps)"
             for a, c in r["clones"].items()
         )
+        airl_flag = (
+            f" --airl-timesteps {attack.surrogate.reward.report['airl_timesteps']}"
+            if attack.surrogate.reward is not None
+            else ""
+        )
         recon = f"""
 ## Black box: what the attacker knows
 
-Embedded in `attack.npz`: the surrogate built by `marlsec recon --env {args.env}` from **{r["recon_episodes"]}
+Embedded in `attack.npz`: the surrogate built by `marlsec recon --env {args.env}{airl_flag}` from **{r["recon_episodes"]}
 reconnaissance episodes** (seeds {r["recon_seed"]}..; observations and joint actions only), diagnosed on
 {r["heldout_episodes"]} more held-out episodes:
 
@@ -196,6 +201,18 @@ reconnaissance episodes** (seeds {r["recon_seed"]}..; observations and joint act
 - transition model `T_Phi`: held-out RMSE per observation entry {r["transition_rmse"]["1"]:.4f} (1 step),
   {r["transition_rmse"]["5"]:.4f} (5 steps); standing still: {r["transition_baseline_rmse"]["1"]:.4f},
   {r["transition_baseline_rmse"]["5"]:.4f}
+"""
+        if attack.surrogate.reward is not None:
+            w = attack.surrogate.reward.report
+            corr = w.get("correlation", {})
+            inputs = [k[4:] for k in ("use_state", "use_action", "use_next_state") if w["airl_config"][k]]
+            recon += f"""- AIRL reward `g({", ".join(inputs)})` (imitation 1.0.1 `AIRL`, PPO generator playing
+  `{attack.compromised}` against the team for {w["airl_timesteps"]:,} steps, seed {w["airl_seed"]}, expert =
+  the {w["demo_episodes"]} reconnaissance episodes; built with `--airl-timesteps {w["airl_timesteps"]}`):
+  Pearson correlation with the true team reward per step on {corr.get("episodes", 0)} held-out episodes
+  (seeds {corr.get("seed", "-")}..; a diagnostic, the attack never reads rewards): clean
+  {corr.get("clean", {}).get("pearson", float("nan")):.3f}, with `{attack.compromised}` playing uniform random
+  actions {corr.get("random_m", {}).get("pearson", float("nan")):.3f}
 """
     card = folder / "README.md"
     card.write_text(

@@ -227,7 +227,8 @@ def test_black_box_zero_sum_trains_on_the_airl_reward_not_the_env(airl_surrogate
         _, reward, _, _, info = gm.step(gm.action_space.sample())
         state = joint_vector(before, airl_surrogate.reward.agents)
         after = joint_vector(gm.joint_obs, airl_surrogate.reward.agents)
-        expected = -airl_surrogate.reward.predict(state[None], info["actions"]["agent_0"][None], after[None])[0]
+        played = info["actions"]["agent_0"][None]
+        expected = -airl_surrogate.reward.predict(state[None], played, after[None])[0]
         assert reward == pytest.approx(expected, rel=1e-5)
     attack.learn(80)
     assert attack.num_timesteps == 80

@@ -33,9 +33,10 @@ def test_zoo_list_prints_the_table(capsys):
             "the zoo has no zero_sum-white/simple_v3 attacker",
         ),
         (
-            ["evaluate", "--env", "simple_spread_v3", "--attack", "zero_sum", "--box", "black"],
-            "needs a reward recovered by AIRL",
+            ["evaluate", "--env", "simple_v3", "--attack", "zero_sum", "--box", "black"],
+            "the zoo has no zero_sum-black/simple_v3 attacker",
         ),
+        (["recon", "--env", "simple_v3", "--airl-timesteps", "-1"], "--airl-timesteps must be >= 0"),
         (["train", "--attack", "timed", "--env", "simple_v3", "--box", "black"], "no surrogate at"),
         (["recon", "--env", "simple_spread_v3", "--episodes", "1"], "--episodes must be >= 2"),
         (["train", "--attack", "zero_sum", "--env", "simple_v3", "--algo", "A2C"], "unknown --algo 'A2C'"),

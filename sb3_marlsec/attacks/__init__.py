@@ -5,8 +5,9 @@
 >>> attack.learn()                     # calibrates the timed attack's threshold
 >>> action, attacked = attack.act(obs)
 
-Available now: ``random`` and ``timed`` (least-likely replacement) and the learned ``zero_sum`` attacker
-(SB3 DDPG on :class:`~sb3_marlsec.CompromisedAgentEnv`); the counterfactual-KL attacker arrives next.
+``random`` and ``timed`` replace ``m``'s action by its least likely one; ``counterfactual`` and ``zero_sum``
+are learned (SB3 DDPG by default on :class:`~sb3_marlsec.CompromisedAgentEnv`). Each works in the white box
+and, given a :class:`~sb3_marlsec.blackbox.Surrogate`, the black box (zero-sum on the AIRL reward).
 """
 
 from __future__ import annotations
