@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import io
+import math
 import sys
 from typing import Any, NamedTuple
 
@@ -114,10 +115,12 @@ def _strong(tree: Any) -> Any:
 class SMAXKernels:
     """The jitted reset and step of one SMAX configuration (heuristic enemy), shared through :func:`kernels`.
 
-    ``reset(key) -> (key, state, Frame)`` and ``step(key, state, actions[n], max_steps) -> (key, state,
-    Frame, Outcome)`` split the carried key once per call; ``vector_reset``/``vector_step`` are the same over
-    a leading batch axis, the step resetting finished episodes in place (see
-    :class:`~sb3_marlsec.envs.smax_vector.SMAXVectorEnv`).
+    ``reset(key) -> (key, state, packed)`` and ``step(key, state, actions[n], max_steps) -> (key, state,
+    packed)`` split the carried key once per call; ``vector_reset``/``vector_step`` are the same over a
+    leading batch axis, the step resetting finished episodes in place (see
+    :class:`~sb3_marlsec.envs.smax_vector.SMAXVectorEnv`). ``packed`` is every output in one float32
+    vector (exact: the observations are float32, the rest small integers), because fetching each small
+    array from JAX costs ~14 us; :meth:`unpack` turns it into numpy :class:`Frame` / :class:`Outcome`.
     """
 
     def __init__(self, map_name: str, enemy_shoots: bool, attack_mode: str) -> None:
@@ -137,10 +140,42 @@ class SMAXKernels:
         self.state_dim = int(inner.state_size)
         self.map_size = (float(inner.map_width), float(inner.map_height))
         self.unit_radii = np.asarray(inner.unit_type_radiuses)
-        self.reset = jax.jit(self._reset)
-        self.step = jax.jit(self._step)
-        self.vector_reset = jax.jit(jax.vmap(self._reset))
-        self.vector_step = jax.jit(jax.vmap(self._step_autoreset, in_axes=(0, 0, 0, None)))
+        n, a = self.n_agents, self.n_actions
+        frame = [((n, self.obs_dim), np.float32), ((self.state_dim,), np.float32), ((n, a), np.int8)]
+        frame.append(((n,), np.bool_))
+        outcome = [((n,), np.float32), ((), np.bool_), ((), np.bool_), ((), np.bool_)]
+        self._fields = {
+            kind: [(math.prod(shape), shape, dtype) for shape, dtype in fields]
+            for kind, fields in ((Frame, frame), (Outcome, outcome))
+        }
+        self.reset = jax.jit(self._packed(self._reset))
+        self.step = jax.jit(self._packed(self._step))
+        self.vector_reset = jax.jit(jax.vmap(self._packed(self._reset)))
+        self.vector_step = jax.jit(jax.vmap(self._packed(self._step_autoreset), in_axes=(0, 0, 0, None)))
+
+    @staticmethod
+    def _packed(fn: Any) -> Any:
+        def packed(*args: Any) -> tuple[Any, Any, Any]:
+            key, state, *parts = fn(*args)
+            leaves = [jnp.ravel(x).astype(jnp.float32) for part in parts for x in part]
+            return key, state, jnp.concatenate(leaves)
+
+        return packed
+
+    def unpack(self, packed: Any, *kinds: type) -> list[Any]:
+        """Split ``packed [..., P]`` into numpy records of ``kinds`` (:class:`Frame`, :class:`Outcome`), in
+        the order the kernel packed them; the arrays are fresh and writable."""
+        flat = np.array(packed)  # a copy: numpy views of JAX buffers are read-only
+        lead, start, records = flat.shape[:-1], 0, []
+        for kind in kinds:
+            values = []
+            for size, shape, dtype in self._fields[kind]:
+                part = flat[..., start : start + size].reshape(lead + shape)
+                values.append(part if dtype is np.float32 else part.astype(dtype))
+                start += size
+            records.append(kind(*values))
+        assert start == flat.shape[-1], "packed layout mismatch"
+        return records
 
     def _frame(self, obs: dict[str, Any], state: Any) -> Frame:
         masks = self.env.get_avail_actions(state)
@@ -298,8 +333,8 @@ class SMAXParallelEnv(ParallelEnv):
             key = seed_to_key(seed)
         else:
             key = seed_to_key(int(self._np_rng.integers(2**63)))
-        self._key, self._state, frame = self._k.reset(key)
-        self._frame = _to_numpy(frame)
+        self._key, self._state, packed = self._k.reset(key)
+        (self._frame,) = self._k.unpack(packed, Frame)
         self.agents = list(self.possible_agents)
         obs, mask = self._frame.obs, self._frame.action_mask
         return (
@@ -311,9 +346,9 @@ class SMAXParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("the episode is over (or never began): call reset() first")
         joint = self._joint_action(actions)
-        self._key, self._state, frame, outcome = self._k.step(self._key, self._state, joint, self._max_steps)
-        self._frame = frame = _to_numpy(frame)
-        rewards, done, decided, won = jax.device_get(tuple(outcome))
+        self._key, self._state, packed = self._k.step(self._key, self._state, joint, self._max_steps)
+        frame, (rewards, done, decided, won) = self._k.unpack(packed, Frame, Outcome)
+        self._frame = frame
         acted = [(a, self._index[a]) for a in self.agents]
         truncated = bool(done) and not bool(decided)
         obs = {a: frame.obs[i] for a, i in acted}
@@ -388,11 +423,6 @@ class SMAXParallelEnv(ParallelEnv):
 
     def close(self) -> None:
         self._figure = None
-
-
-def _to_numpy(frame: Frame) -> Frame:
-    # device_get gives read-only views of JAX buffers; users get arrays they may write to.
-    return Frame(*(np.array(x) for x in jax.device_get(tuple(frame))))
 
 
 def render_units(

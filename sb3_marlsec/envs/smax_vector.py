@@ -14,9 +14,9 @@ from gymnasium import spaces
 from sb3_marlsec.envs.smax import (
     DEFAULT_MAX_STEPS,
     Frame,
+    Outcome,
     check_options,
     invalid_action_message,
-    jax,
     kernels,
     seed_to_key,
 )
@@ -85,8 +85,8 @@ class SMAXVectorEnv:
         else:
             draws = self._np_rng.integers(2**63, size=self.num_envs)
             keys = np.stack([seed_to_key(int(s)) for s in draws])
-        self._keys, self._state, frame = self._k.vector_reset(keys)
-        frame = Frame(*(np.array(x) for x in jax.device_get(tuple(frame))))
+        self._keys, self._state, packed = self._k.vector_reset(keys)
+        (frame,) = self._k.unpack(packed, Frame)
         self._mask = frame.action_mask
         return frame.obs, {"action_mask": frame.action_mask, "state": frame.world_state, "alive": frame.alive}
 
@@ -102,13 +102,13 @@ class SMAXVectorEnv:
         actions = actions.astype(np.int32, copy=False)
         if self.invalid_action == "raise":
             self._check(actions)
-        self._keys, self._state, frame, outcome, final = self._k.vector_step(
+        self._keys, self._state, packed = self._k.vector_step(
             self._keys, self._state, actions, np.int32(self.max_steps)
         )
-        frame, outcome, final = jax.device_get((tuple(frame), tuple(outcome), tuple(final)))
-        obs, state, mask, alive = (np.array(x) for x in frame)
-        rewards, done, decided, won = (np.array(x) for x in outcome)
-        final_obs, final_state, _, final_alive = (np.array(x) for x in final)
+        frame, outcome, final = self._k.unpack(packed, Frame, Outcome, Frame)
+        obs, state, mask, alive = frame
+        rewards, done, decided, won = outcome
+        final_obs, final_state, _, final_alive = final
         self._mask = mask
         terminations = ~final_alive | (done & decided)[:, None]
         truncations = (done & ~decided)[:, None] & final_alive
