@@ -165,9 +165,12 @@ def test_invalid_actions(smax):
         env.step({**stop, "agent_0": 4})
     with pytest.raises(ValueError, match="outside Discrete"):
         env.step({**stop, "ally_0": 8})
-    lenient = make_env("smax_3m", seed=0, invalid_action="ignore")
-    lenient.step({**stop, "ally_1": 5})  # SMAX plays a forbidden shot as a stop
-    assert lenient.agents == AGENTS
+    lenient, stopped = (make_env("smax_3m", seed=0, invalid_action="ignore") for _ in range(2))
+    obs, *_ = lenient.step({**stop, "ally_1": 5})  # SMAX plays a forbidden shot as a stop ...
+    obs_stop, *_ = stopped.step(stop)
+    np.testing.assert_array_equal(lenient.state(), stopped.state())
+    np.testing.assert_array_equal(obs["ally_1"], obs_stop["ally_1"])
+    assert not np.array_equal(obs["ally_0"], obs_stop["ally_0"])  # ... that teammates see as its last action
 
 
 def test_compiles_once(smax):

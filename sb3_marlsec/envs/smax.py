@@ -256,7 +256,8 @@ def invalid_action_message(where: str, action: int, mask: np.ndarray) -> str:
     valid = np.flatnonzero(mask).tolist()
     return (
         f"{where} played action {action}, which its action mask forbids; valid actions: {valid} "
-        "(0-3 move, 4 stop, 5+ shoot enemy; see infos['action_mask'])"
+        "(0-3 move, 4 stop, 5+ shoot enemy; see infos['action_mask']). invalid_action='ignore' lets SMAX "
+        "play forbidden actions as a stop"
     )
 
 
