@@ -16,7 +16,8 @@ Game facts read from ``jaxmarl/environments/smax`` (0.2.0), which this adapter k
   episode runs ``max_steps + 1`` steps; here it runs exactly ``max_steps``.
 - the battle is over when one side is wiped out; SMAX pays its win bonus only when every enemy is dead
   **and** an ally is alive (both sides dying in the same step is a draw). ``battle_won`` is that test.
-- rewards: every ally gets the team reward (enemy health lost / enemy count, +1 on a win), dead or not.
+- rewards: every ally gets the same team reward (enemy health lost / enemy count, +1 on a win); SMAX pays
+  dead units too, but here, as in PettingZoo, only the agents still in the battle at a step receive it.
 
 The JAX side is jit-compiled once per configuration and process (a module cache shared by every env and
 :class:`~sb3_marlsec.envs.smax_vector.SMAXVectorEnv`); numpy goes in and comes out.
