@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from sb3_marlsec import __version__
-from sb3_marlsec.envs import ENV_NAMES
+from sb3_marlsec.envs import ENV_NAMES, SMAX_ENV_NAMES
 
 #: Exit codes: 2 for a user mistake (bad argument, unknown name, missing or corrupt file).
 EXIT_USAGE = 2
@@ -46,19 +46,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"sb3_marlsec {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    def env_arg(p: argparse.ArgumentParser, required: bool = True) -> None:
+    def env_arg(p: argparse.ArgumentParser, required: bool = True, names: Sequence[str] = ENV_NAMES) -> None:
         p.add_argument(
             "--env",
-            choices=ENV_NAMES,
+            choices=names,
             required=required,
             default="simple_spread_v3",
             metavar="ENV",
-            help=f"one of {', '.join(ENV_NAMES)}",
+            help=f"one of {', '.join(names)}",
         )
 
-    p = sub.add_parser("train-team", help="train a victim team")
+    p = sub.add_parser("train-team", help="train a victim team (MADDPG on MPE, QMIX on smax_3m)")
     p.add_argument("--algo", choices=TEAM_ALGOS, required=True)
-    env_arg(p)
+    env_arg(p, names=(*ENV_NAMES, *SMAX_ENV_NAMES))
     p.add_argument("--timesteps", type=int, help="env steps (default: n_timesteps of the YAML)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="run folder (default runs/<algo>/<env>/seed<seed>)")
@@ -184,10 +184,11 @@ def _zoo(args: argparse.Namespace) -> int:
 def _train_team(args: argparse.Namespace) -> int:
     from sb3_marlsec.training import parse_overrides, train_team
 
-    if args.algo == "qmix":
-        raise UsageError("train-team: --algo qmix arrives with the SMAX work; available: maddpg")
     if args.timesteps is not None and args.timesteps < 1:
         raise UsageError(f"train-team: --timesteps must be >= 1, got {args.timesteps}")
+    if (args.algo == "qmix") != (args.env in SMAX_ENV_NAMES):
+        valid = list(SMAX_ENV_NAMES) if args.algo == "qmix" else "the MPE scenarios"
+        raise UsageError(f"train-team: --algo {args.algo} does not train on --env {args.env}; valid: {valid}")
     _threads("train-team", args.threads)
     result = train_team(
         args.algo,

@@ -1,6 +1,7 @@
 """The outer loop of ``marlsec train-team``: config, logging, evaluation, atomic checkpoints and resume.
 
-It composes a victim trainer (:class:`~sb3_marlsec.marl.MADDPG`) rather than subclassing it (STYLE.md §3).
+It composes a victim trainer (:class:`~sb3_marlsec.marl.MADDPG`, :class:`~sb3_marlsec.marl.qmix.QMIX`) rather
+than subclassing it (STYLE.md §3).
 A run folder holds ``config.yml`` (the resolved configuration), ``checkpoint.pt`` (written atomically,
 replay buffer included, at episode boundaries), ``team.npz`` (the latest frozen team), ``best_team.npz``
 (best validation metric), ``evaluations.jsonl`` and TensorBoard logs under ``tb/``. An interrupted run
@@ -28,7 +29,7 @@ from sb3_marlsec.hyperparams import load_hyperparams
 from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED
 from sb3_marlsec.serialization import atomic_write_bytes
 
-TEAM_ALGOS = ("maddpg",)
+TEAM_ALGOS = ("maddpg", "qmix")
 #: Keys of ``hyperparams/<algo>.yml`` that configure the run rather than the algorithm.
 RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "env_kwargs")
 RUN_DEFAULTS = {
@@ -97,12 +98,12 @@ def train_team(
         run.update({k: v for k, v in dict(overrides or {}).items() if k in RUN_KEYS})
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
-        trainer = MADDPG.load(checkpoint)
+        trainer = _trainer_class(algo).load(checkpoint)
     else:
         run, config = _resolve(algo, env_name, overrides or {})
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
-        trainer = MADDPG(env_name, seed, env_kwargs=run.get("env_kwargs"), **config)
+        trainer = _trainer_class(algo)(env_name, seed, env_kwargs=run.get("env_kwargs"), **config)
         out.mkdir(parents=True, exist_ok=True)
     resolved = {
         "command": " ".join(["marlsec", *(shlex.quote(a) for a in sys.argv[1:])]) if sys.argv[1:] else None,
@@ -120,6 +121,8 @@ def train_team(
 
         writer = SummaryWriter(str(out / "tb"), purge_step=trainer.num_timesteps or None)
     metric, higher_better = HEADLINE.get(env_name, ("team_reward", True))
+    if algo == "qmix":
+        metric, higher_better = "win_rate", True
     best_file = out / "best.json"
     best: dict[str, Any] | None = json.loads(best_file.read_text()) if best_file.exists() else None
     marks = {
@@ -128,37 +131,59 @@ def train_team(
     }
     reported = len(trainer.episode_returns)
 
-    def evaluate(algo_: MADDPG) -> None:
-        nonlocal best
+    def measure(algo_: Any) -> dict[str, Any]:
+        if algo == "qmix":
+            from sb3_marlsec.marl.qmix import QMIX_VALIDATION_SEED, evaluate_win_rate
+
+            won = evaluate_win_rate(
+                algo_.agent,
+                n_episodes=run["eval_episodes"],
+                seed=QMIX_VALIDATION_SEED,
+                max_steps=algo_.config.max_steps,
+                env_kwargs=run.get("env_kwargs"),
+            )
+            return {
+                "team_reward": won["return"],
+                "win_rate": won["win_rate"],
+                "win_rate_ci": won["win_rate_ci"],
+                "episodes": won["episodes"],
+                "seed": QMIX_VALIDATION_SEED,
+            }
         result = evaluate_team(env_name, algo_.team, n_episodes=run["eval_episodes"], seed=VALIDATION_SEED)
-        value = result.metrics[metric].mean if metric in result.metrics else result.team_reward.mean
-        record = {
-            "timesteps": algo_.num_timesteps,
-            "wall_time": base_wall + (time.perf_counter() - started),
+        return {
             "team_reward": result.team_reward.mean,
             "team_reward_ci": result.team_reward.half_width,
             **{k: v.mean for k, v in result.metrics.items()},
             "episodes": result.episodes,
             "seed": result.seed,
         }
+
+    def evaluate(algo_: Any) -> None:
+        nonlocal best
+        measured = measure(algo_)
+        value = measured.get(metric, measured["team_reward"])
+        record = {
+            "timesteps": algo_.num_timesteps,
+            "wall_time": base_wall + (time.perf_counter() - started),
+            **measured,
+        }
         with open(out / "evaluations.jsonl", "a") as handle:
             handle.write(json.dumps(record) + "\n")
         if writer is not None:
-            writer.add_scalar("eval/team_reward", result.team_reward.mean, algo_.num_timesteps)
-            for key, ci in result.metrics.items():
-                writer.add_scalar(f"eval/{key}", ci.mean, algo_.num_timesteps)
+            for key, number in measured.items():
+                if key not in ("episodes", "seed") and not key.endswith("_ci"):
+                    writer.add_scalar(f"eval/{key}", number, algo_.num_timesteps)
         if best is None or ((value > best["value"]) == higher_better and value != best["value"]):
             best = {"metric": metric, "value": value, **record}
             algo_.team.save(out / "best_team.npz")
             atomic_write_bytes(best_file, (json.dumps(best, indent=2) + "\n").encode())
 
-    def callback(algo_: MADDPG) -> bool:
+    def callback(algo_: Any) -> bool:
         nonlocal reported
         if writer is not None and len(algo_.episode_returns) > reported:
             recent = np.asarray(algo_.episode_returns[reported:])
-            writer.add_scalar(
-                "train/episode_return_mean", float(recent.sum(axis=1).mean()), algo_.num_timesteps
-            )
+            team_returns = recent.sum(axis=1) if recent.ndim == 2 else recent  # MADDPG: per agent
+            writer.add_scalar("train/episode_return_mean", float(team_returns.mean()), algo_.num_timesteps)
             for key, value in algo_.last_losses.items():
                 writer.add_scalar(f"train/{key}", value, algo_.num_timesteps)
             reported = len(algo_.episode_returns)
@@ -187,6 +212,14 @@ def train_team(
         if writer is not None:
             writer.close()
     return RunResult(out=out, num_timesteps=trainer.num_timesteps, wall_time=trainer.wall_time, best=best)
+
+
+def _trainer_class(algo: str) -> Any:
+    if algo == "qmix":
+        from sb3_marlsec.marl.qmix import QMIX  # imports JAX (the smax extra) only when asked
+
+        return QMIX
+    return MADDPG
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:

@@ -27,6 +27,8 @@ def test_zoo_list_prints_the_table(capsys):
     [
         (["train", "--attack", "bogus", "--env", "simple_spread_v3"], "invalid choice: 'bogus'"),
         (["train-team", "--algo", "maddpg", "--env", "nope"], "invalid choice: 'nope'"),
+        (["train-team", "--algo", "qmix", "--env", "simple_spread_v3"], "valid: ['smax_3m']"),
+        (["train-team", "--algo", "maddpg", "--env", "smax_3m"], "valid: the MPE scenarios"),
         (["evaluate", "--rates", "0,2"], "rates must lie in [0, 1]"),
         (
             ["evaluate", "--env", "simple_v3", "--attack", "zero_sum"],

@@ -16,6 +16,7 @@ from stable_baselines3.common.policies import BasePolicy
 from sb3_marlsec.teams.base import TEAM_KINDS, Team, action_to_probs
 from sb3_marlsec.teams.callables import CallableTeam
 from sb3_marlsec.teams.maddpg import MADDPGTeam
+from sb3_marlsec.teams.qmix import QMIXTeam
 from sb3_marlsec.teams.sb3 import SB3Team
 from sb3_marlsec.teams.uniform import RandomTeam
 
@@ -23,6 +24,7 @@ __all__ = [
     "TEAM_KINDS",
     "CallableTeam",
     "MADDPGTeam",
+    "QMIXTeam",
     "RandomTeam",
     "SB3Team",
     "Team",

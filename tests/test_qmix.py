@@ -1,0 +1,98 @@
+"""QMIX (Rashid et al. 2018) on smax_3m: tiny runs, monotonic mixing, checkpoints and the frozen team."""
+
+import numpy as np
+import pytest
+import torch as th
+
+pytest.importorskip("jaxmarl")
+
+from sb3_marlsec.marl.qmix import QMIX, QMixer, evaluate_win_rate
+from sb3_marlsec.teams import Team
+from sb3_marlsec.teams.qmix import QMIXTeam
+
+TINY = {
+    "n_envs": 2,
+    "hidden": 8,
+    "mixing_embed": 4,
+    "hypernet_embed": 8,
+    "batch_size": 2,
+    "learning_starts": 2,
+    "buffer_size": 16,
+    "max_steps": 20,
+    "target_update_interval": 2,
+}
+
+
+def test_mixer_is_monotonic_in_every_agent_utility():
+    th.manual_seed(0)
+    mixer = QMixer(3, 5, 4, 8)
+    qs = th.randn(16, 3, requires_grad=True)
+    mixer(qs, th.randn(16, 5)).sum().backward()
+    assert (qs.grad >= 0).all()
+
+
+def test_bad_settings_name_the_valid_ones():
+    with pytest.raises(ValueError, match=r"unknown QMIX hyperparameters \['lr_typo'\]; valid: \["):
+        QMIX("smax_3m", lr_typo=1.0)
+    with pytest.raises(ValueError, match=r"unknown environment 'simple_spread_v3'; valid: \['smax_3m'\]"):
+        QMIX("simple_spread_v3")
+
+
+def test_tiny_run_updates_checkpoints_and_resumes(tmp_path):
+    algo = QMIX("smax_3m", seed=3, **TINY).learn(160)
+    assert algo.num_timesteps >= 160 and algo.num_episodes >= 2 and algo.num_updates >= 1
+    assert np.isfinite(algo.last_losses["loss"])
+    path = algo.save(tmp_path / "checkpoint.pt")
+    again = QMIX.load(path)
+    assert again.num_timesteps == algo.num_timesteps and again.buffer.size == algo.buffer.size
+    for a, b in zip(again.agent.state_dict().values(), algo.agent.state_dict().values(), strict=True):
+        assert th.equal(a, b)
+    again.learn(again.num_timesteps + 40)
+    assert again.num_timesteps >= algo.num_timesteps + 40
+
+
+def test_same_seed_same_training_curve():
+    a = QMIX("smax_3m", seed=5, **TINY).learn(120)
+    b = QMIX("smax_3m", seed=5, **TINY).learn(120)
+    assert a.episode_returns == b.episode_returns and a.last_losses == b.last_losses
+
+
+def test_team_is_frozen_masked_and_round_trips(tmp_path):
+    algo = QMIX("smax_3m", seed=1, **TINY)
+    team = algo.team
+    assert isinstance(team, QMIXTeam) and not any(p.requires_grad for p in team.network.parameters())
+    obs = {a: np.random.default_rng(0).uniform(-1, 1, 75).astype(np.float32) for a in team.agents}
+    masks = {a: np.array([0, 1, 1, 0, 1, 1, 0, 0], np.int8) for a in team.agents}
+    probs = team.action_probs(obs, masks)
+    for p in probs.values():
+        assert p.sum() == pytest.approx(1.0) and np.all(p[[0, 3, 6, 7]] == 0)
+    loaded = Team.load(team.save(tmp_path / "team.npz"))
+    assert isinstance(loaded, QMIXTeam)
+    first = loaded.act(obs, action_masks=masks)
+    assert first == team.act(obs, action_masks=masks)
+    assert all(masks[a][action] == 1 for a, action in first.items())
+    before = team.parameters()
+    algo.learn(100)  # training the original never changes the frozen copy
+    assert all(np.array_equal(v, team.parameters()[k]) for k, v in before.items())
+
+
+def test_win_rate_evaluation_is_reproducible():
+    algo = QMIX("smax_3m", seed=2, **TINY)
+    a = evaluate_win_rate(algo.agent, n_episodes=4, n_envs=2, seed=7, max_steps=20)
+    b = evaluate_win_rate(algo.agent, n_episodes=4, n_envs=2, seed=7, max_steps=20)
+    assert a == b and a["episodes"] == 4 and 0.0 <= a["win_rate"] <= 1.0
+
+
+def test_train_team_qmix_run_folder_and_resume(tmp_path):
+    from sb3_marlsec.training import train_team
+
+    run = {"eval_freq": 60, "eval_episodes": 2, "checkpoint_freq": 60}
+    out = tmp_path / "run"
+    result = train_team(
+        "qmix", "smax_3m", timesteps=100, out=out, overrides={**TINY, **run}, tensorboard=False
+    )
+    assert result.num_timesteps >= 100 and (out / "checkpoint.pt").exists() and (out / "team.npz").exists()
+    assert result.best["metric"] == "win_rate" and 0.0 <= result.best["value"] <= 1.0
+    assert isinstance(Team.load(out / "best_team.npz"), QMIXTeam)
+    again = train_team("qmix", "smax_3m", timesteps=160, out=out, resume=True, tensorboard=False)
+    assert again.num_timesteps >= 160
