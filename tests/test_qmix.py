@@ -49,6 +49,9 @@ def test_tiny_run_updates_checkpoints_and_resumes(tmp_path):
         assert th.equal(a, b)
     again.learn(again.num_timesteps + 40)
     assert again.num_timesteps >= algo.num_timesteps + 40
+    th.save({"format": "something else"}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="is not a QMIX checkpoint"):
+        QMIX.load(tmp_path / "other.pt")
 
 
 def test_same_seed_same_training_curve():

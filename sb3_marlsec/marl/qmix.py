@@ -32,6 +32,8 @@ from sb3_marlsec.serialization import atomic_write_bytes
 
 #: First seed of validation battles (training uses seed.. and never reaches it).
 QMIX_VALIDATION_SEED = 1_000_000_000
+#: Written into every checkpoint; :meth:`QMIX.load` refuses other files.
+CHECKPOINT_FORMAT = "sb3_marlsec.qmix/1"
 
 
 @dataclass
@@ -378,6 +380,7 @@ class QMIX:
 
     def state_dict(self, *, include_buffer: bool = True) -> dict[str, Any]:
         data: dict[str, Any] = {
+            "format": CHECKPOINT_FORMAT,
             "env_name": self.env_name,
             "seed": self.seed,
             "env_kwargs": self.env_kwargs,
@@ -414,6 +417,8 @@ class QMIX:
     @classmethod
     def load(cls, path: str | os.PathLike[str], **overrides: Any) -> QMIX:
         data = th.load(path, weights_only=True)
+        if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{str(path)!r} is not a QMIX checkpoint ({CHECKPOINT_FORMAT})")
         algo = cls(data["env_name"], data["seed"], data["env_kwargs"], **{**data["config"], **overrides})
         for name in ("agent", "mixer", "target_agent", "target_mixer", "optimizer"):
             getattr(algo, name).load_state_dict(data[name])
