@@ -4,7 +4,10 @@ Each agent's utility ``Q_i(tau_i, a_i)`` comes from one shared GRU network whose
 observation, its previous action (one-hot) and its id (one-hot) (Rashid et al. Sec. 4; PyMARL's ``rnn``
 agent). The mixer turns the chosen utilities into ``Q_tot(tau, a, s) = w_2^T elu(W_1^T Q + b_1) + b_2``
 with ``W_1, w_2 = |hyper(s)|`` (non-negative: ``dQ_tot/dQ_i >= 0``, Eq. 5) and ``b_1, b_2`` from
-hypernetworks of the global state ``s``. Training is on whole episodes from an episode replay buffer,
+hypernetworks of the global state ``s``. SMAX's state is not normalised (positions up to ~30 map units,
+cooldowns up to 10): the mixer reads it standardised by the mean and deviation of the states in the buffer
+at the first update, then fixed (without this the hypernetworks' outputs blew ``Q_tot`` up to 45 on
+episodes whose returns average 0.16). Training is on whole episodes from an episode replay buffer,
 ``epsilon``-greedy over the available actions (linear schedule), double-Q targets (the online network
 picks the next action, the target network values it) and a periodically copied target network.
 
@@ -226,6 +229,9 @@ class QMIX:
         self.buffer = EpisodeBuffer(
             cfg.buffer_size, cfg.max_steps, self.n_agents, self.obs_dim, self.state_dim, self.n_actions
         )
+        #: the mixer's state standardisation, set from the buffer at the first update (then fixed)
+        self.state_mean = th.zeros(self.state_dim)
+        self.state_std = th.ones(self.state_dim)
         self.num_timesteps = self.num_episodes = self.num_updates = 0
         self.wall_time = 0.0
         self.episode_returns: list[float] = []
@@ -297,7 +303,7 @@ class QMIX:
                     q, hidden = self.agent(agent_inputs(obs, last, self.n_actions).view(b * n, -1), hidden)
                 actions = self._select(q.view(b, n, -1), infos["action_mask"], self.epsilon)
                 obs, rewards, _, _, infos = venv.step(actions)
-                team_reward = rewards.mean(axis=1)
+                team_reward = rewards.max(axis=1)  # the team reward (every ally still in the battle gets it)
                 rows = np.arange(b)
                 stage["actions"][rows, t] = actions
                 stage["reward"][rows, t] = team_reward
@@ -350,6 +356,9 @@ class QMIX:
     def train_step(self, batch: Mapping[str, th.Tensor]) -> dict[str, float]:
         """One QMIX update (TD(0) on ``Q_tot`` with double-Q targets) on a batch of episodes."""
         cfg = self.config
+        if self.num_updates == 0:
+            self._fit_state_normaliser()
+        states = (batch["state"] - self.state_mean) / self.state_std
         q = self._unroll(self.agent, batch)
         chosen = q[:, :-1].gather(-1, batch["actions"].unsqueeze(-1)).squeeze(-1)  # [B, T, n]
         with th.no_grad():
@@ -359,9 +368,9 @@ class QMIX:
             pick = online_next.argmax(-1, keepdim=True)
             target_chosen = target_q.gather(-1, pick).squeeze(-1)
             target_chosen = th.where(avail_next.any(-1), target_chosen, th.zeros_like(target_chosen))
-            target_tot = self.target_mixer(target_chosen, batch["state"][:, 1:])
+            target_tot = self.target_mixer(target_chosen, states[:, 1:])
             y = batch["reward"] + cfg.gamma * (1.0 - batch["terminal"]) * target_tot
-        q_tot = self.mixer(chosen, batch["state"][:, :-1])
+        q_tot = self.mixer(chosen, states[:, :-1])
         filled = batch["filled"]
         td = (q_tot - y) * filled
         loss = (td**2).sum() / filled.sum()
@@ -375,6 +384,14 @@ class QMIX:
             self.target_agent.load_state_dict(self.agent.state_dict())
             self.target_mixer.load_state_dict(self.mixer.state_dict())
         return {"loss": loss.item(), "grad_norm": float(grad_norm), "q_tot": q_tot.mean().item()}
+
+    def _fit_state_normaliser(self) -> None:
+        b = self.buffer
+        steps = np.arange(b.state.shape[1])[None, :] <= b.length[: b.size, None]
+        states = b.state[: b.size][steps]
+        std = states.std(axis=0)
+        self.state_mean = th.as_tensor(states.mean(axis=0), dtype=th.float32)
+        self.state_std = th.as_tensor(np.where(std > 1e-3, std, 1.0), dtype=th.float32)
 
     # -- persistence -------------------------------------------------------------------------------
 
@@ -390,6 +407,8 @@ class QMIX:
             "target_agent": self.target_agent.state_dict(),
             "target_mixer": self.target_mixer.state_dict(),
             "optimizer": self.optimizer.state_dict(),
+            "state_mean": self.state_mean,
+            "state_std": self.state_std,
             "counters": {
                 "num_timesteps": self.num_timesteps,
                 "num_episodes": self.num_episodes,
@@ -422,6 +441,7 @@ class QMIX:
         algo = cls(data["env_name"], data["seed"], data["env_kwargs"], **{**data["config"], **overrides})
         for name in ("agent", "mixer", "target_agent", "target_mixer", "optimizer"):
             getattr(algo, name).load_state_dict(data[name])
+        algo.state_mean, algo.state_std = data["state_mean"], data["state_std"]
         c = data["counters"]
         algo.num_timesteps, algo.num_episodes = c["num_timesteps"], c["num_episodes"]
         algo.num_updates, algo._episodes_at_target = c["num_updates"], c["episodes_at_target"]
@@ -464,7 +484,7 @@ def evaluate_win_rate(
             masked = q.view(n_envs, n, -1).masked_fill(unavailable, -float("inf"))
             actions = masked.argmax(-1).numpy()
             obs, rewards, _, _, infos = venv.step(actions)
-            ret += np.where(running, rewards.mean(axis=1), 0.0)
+            ret += np.where(running, rewards.max(axis=1), 0.0)
             done = infos["episode_done"] & running
             won |= infos["battle_won"] & running
             running &= ~done
