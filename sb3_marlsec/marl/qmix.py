@@ -41,19 +41,20 @@ CHECKPOINT_FORMAT = "sb3_marlsec.qmix/1"
 
 @dataclass
 class QMIXConfig:
-    """QMIX hyperparameters (PyMARL's ``qmix.yaml`` for SMAC, unless noted)."""
+    """QMIX hyperparameters: PyMARL's ``qmix.yaml`` for SMAC, except ``lr`` (JaxMARL's 5e-5 for SMAX: at
+    PyMARL's 5e-4 ``Q_tot`` overestimated and the greedy return collapsed) and a 100k-step epsilon schedule."""
 
     hidden: int = 64
     mixing_embed: int = 32
     hypernet_embed: int = 64
-    lr: float = 5e-4
+    lr: float = 5e-5
     gamma: float = 0.99
     batch_size: int = 32
     buffer_size: int = 5000
     target_update_interval: int = 200
     epsilon_start: float = 1.0
     epsilon_finish: float = 0.05
-    epsilon_anneal_steps: int = 50_000
+    epsilon_anneal_steps: int = 100_000
     grad_clip: float = 10.0
     n_envs: int = 8
     updates_per_round: int = 1
