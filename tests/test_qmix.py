@@ -99,3 +99,20 @@ def test_train_team_qmix_run_folder_and_resume(tmp_path):
     assert isinstance(Team.load(out / "best_team.npz"), QMIXTeam)
     again = train_team("qmix", "smax_3m", timesteps=160, out=out, resume=True, tensorboard=False)
     assert again.num_timesteps >= 160
+
+
+def test_team_steps_its_recurrent_state_in_act_only():
+    team = QMIX("smax_3m", seed=4, **TINY).team
+    rng = np.random.default_rng(1)
+    o1 = {a: rng.uniform(-1, 1, 75).astype(np.float32) for a in team.agents}
+    o2 = {a: rng.uniform(-1, 1, 75).astype(np.float32) for a in team.agents}
+    ahead = team.action_probs(o1)
+    assert all(np.array_equal(ahead[a], team.action_probs(o1)[a]) for a in ahead)  # no state change
+    team.act(o1)
+    same = team.action_probs({a: v.copy() for a, v in o1.items()})  # the step just taken, a new dict
+    assert all(np.allclose(same[a], ahead[a]) for a in same)
+    nxt = team.action_probs(o2)
+    team.act(o2)
+    assert all(np.allclose(team.action_probs(o2)[a], nxt[a]) for a in nxt)
+    team.reset()
+    assert all(np.allclose(team.action_probs(o1)[a], ahead[a]) for a in ahead)

@@ -42,7 +42,7 @@ CHECKPOINT_FORMAT = "sb3_marlsec.qmix/1"
 @dataclass
 class QMIXConfig:
     """QMIX hyperparameters: PyMARL's ``qmix.yaml`` for SMAC, except ``lr`` (JaxMARL's 5e-5 for SMAX: at
-    PyMARL's 5e-4 ``Q_tot`` overestimated and the greedy return collapsed) and a 100k-step epsilon schedule."""
+    PyMARL's 5e-4 ``Q_tot`` overestimated and the greedy return collapsed), epsilon over 100k steps."""
 
     hidden: int = 64
     mixing_embed: int = 32

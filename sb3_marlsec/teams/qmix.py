@@ -2,9 +2,12 @@
 
 ``act`` is greedy over the available actions; ``action_probs`` is the softmax of the agent's Q-values over
 its available actions (DESIGN.md §4 for value-based teams). The team keeps each agent's GRU state and its
-previous action between calls (:meth:`reset` clears them at an episode start), as the network was trained.
-Pass the env's action masks (``infos[agent]["action_mask"]``) as ``action_masks``; without them every
-action counts as available.
+previous action between calls (:meth:`reset` clears them at an episode start), as the network was trained:
+``act`` advances them one step; ``action_probs`` of the observation just acted on reads that same step,
+and of any other observation the step ``act`` would take next, without advancing. The previous action fed
+to the network is the team's own unless :meth:`observe_actions` reports the one actually played (a
+compromised agent's). Pass the env's action masks (``infos[agent]["action_mask"]``) as ``action_masks``;
+without them every action counts as available.
 """
 
 from __future__ import annotations
@@ -54,24 +57,27 @@ class QMIXTeam(Team):
         n = len(self.agents)
         self._hidden = th.zeros(n, self.network.hidden)
         self._last = th.full((n,), -1, dtype=th.long)
-        self._q: dict[AgentID, np.ndarray] = {}
-        self._obs_id: int | None = None
+        #: the step ``act`` last took: its observations, Q-values and the state before it
+        self._acted: dict[AgentID, tuple[np.ndarray, np.ndarray]] = {}
 
-    def _q_values(self, obs: ObsDict) -> dict[AgentID, np.ndarray]:
-        """One recurrent step per observation (cached: ``act`` and ``action_probs`` of the same ``obs``)."""
-        if self._obs_id == id(obs) and self._q:
-            return self._q
+    def _step(
+        self, obs: ObsDict, hidden: th.Tensor, last: th.Tensor
+    ) -> tuple[dict[AgentID, np.ndarray], th.Tensor]:
         rows = np.zeros((len(self.agents), self.obs_dim), np.float32)
         for i, agent in enumerate(self.agents):
             if agent in obs:
                 rows[i] = obs[agent]
         with th.no_grad():
-            q, hidden = self.network(agent_inputs(rows, self._last, self.n_actions), self._hidden)
+            q, new = self.network(agent_inputs(rows, last, self.n_actions), hidden)
         live = th.tensor([a in obs for a in self.agents]).unsqueeze(-1)
-        self._hidden = th.where(live, hidden, self._hidden)
-        self._q = {a: q[i].numpy().astype(np.float64) for i, a in enumerate(self.agents) if a in obs}
-        self._obs_id = id(obs)
-        return self._q
+        qs = {a: q[i].numpy().astype(np.float64) for i, a in enumerate(self.agents) if a in obs}
+        return qs, th.where(live, new, hidden)
+
+    def _q_values(self, obs: ObsDict) -> dict[AgentID, np.ndarray]:
+        """Q-values of the step just acted on if ``obs`` is its observation, else of the next step."""
+        if obs and all(a in self._acted and np.array_equal(self._acted[a][0], obs[a]) for a in obs):
+            return {a: self._acted[a][1] for a in obs}
+        return self._step(obs, self._hidden, self._last)[0]
 
     def observe_actions(self, actions: Mapping[AgentID, Any]) -> None:
         """The actions actually played this step (the next step's network input)."""
@@ -85,7 +91,10 @@ class QMIXTeam(Team):
         deterministic: bool = True,
         action_masks: Mapping[AgentID, np.ndarray] | None = None,
     ) -> ActionDict:
-        """Greedy available action per agent (``deterministic=False`` samples ``action_probs``)."""
+        """Greedy available action per agent (``deterministic=False`` samples ``action_probs``); advances
+        the recurrent state one step."""
+        qs, self._hidden = self._step(obs, self._hidden, self._last)
+        self._acted = {a: (np.array(obs[a], copy=True), q) for a, q in qs.items()}
         probs = self.action_probs(obs, action_masks)
         if deterministic:
             actions = {a: int(np.argmax(p)) for a, p in probs.items()}
