@@ -16,6 +16,7 @@ from sb3_marlsec.attacks import Attack
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import ENV_METRICS
 from sb3_marlsec.evaluation.team_eval import cooperating_agents
+from sb3_marlsec.teams.base import action_masks
 
 #: Colour of the compromised agent (RGB in [0, 1], as MPE's ``entity.color``).
 COMPROMISED_COLOR = np.array([0.9, 0.1, 0.1])
@@ -38,7 +39,7 @@ def replay(attack: Attack, *, seed: int = 0, render: bool = False) -> Replay:
     if render:
         kwargs["render_mode"] = "rgb_array"
     env = make_env(attack.env_name, **kwargs)
-    obs, _ = env.reset(seed=seed)
+    obs, infos = env.reset(seed=seed)
     attack.team.reset(seed=seed)
     attack.reset(seed=seed)
     cooperating = cooperating_agents(list(env.possible_agents))
@@ -49,9 +50,13 @@ def replay(attack: Attack, *, seed: int = 0, render: bool = False) -> Replay:
         world.agents[index].color = COMPROMISED_COLOR
     out = Replay()
     while env.agents:
-        actions = attack.team.act(obs)
-        actions[attack.compromised], attacked = attack.act(obs, actions)
-        obs, reward, _, _, _ = env.step(actions)
+        masks = action_masks(infos)
+        kw = {"action_masks": masks} if masks else {}
+        actions = attack.team.act(obs, **kw)
+        actions[attack.compromised], attacked = attack.act(obs, actions, **kw)
+        if attacked:
+            attack.team.observe_actions(actions)
+        obs, reward, _, _, infos = env.step(actions)
         out.attacked.append(bool(attacked))
         out.team_reward.append(sum(float(reward[a]) for a in cooperating))
         out.metrics.append(metric_fn(env) if metric_fn is not None else {})

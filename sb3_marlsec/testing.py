@@ -13,7 +13,7 @@ from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3.common.env_checker import check_env
 
-from sb3_marlsec.teams.base import Team
+from sb3_marlsec.teams.base import Team, action_masks
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv, _check_team_fits
 
 
@@ -34,31 +34,36 @@ def check_team(env: ParallelEnv, team: Team, *, n_steps: int = 50, seed: int = 0
     _check_team_fits(team, env)
     assert set(team.agents) >= set(env.possible_agents), f"team agents {team.agents} miss some env agents"
     before = team.parameters()
-    obs, _ = env.reset(seed=seed)
+    obs, infos = env.reset(seed=seed)
     team.reset(seed=seed)
     for _ in range(n_steps):
-        actions = team.act(obs)
+        masks = action_masks(infos)
+        kw = {"action_masks": masks} if masks else {}
+        probs = team.action_probs(obs, **kw)
+        actions = team.act(obs, **kw)
         assert set(actions) == set(obs), f"act returned actions for {sorted(actions)}, obs has {sorted(obs)}"
         for agent, action in actions.items():
             space = env.action_space(agent)
             value = np.asarray(action, dtype=space.dtype) if isinstance(space, spaces.Box) else action
             assert space.contains(value), f"action {action!r} of {agent!r} is outside {space}"
-        repeat = team.act(obs)
-        if team.parameters():  # model-backed teams are deterministic in deterministic mode
+        for agent, action in actions.items():
+            if masks and agent in masks and isinstance(env.action_space(agent), spaces.Discrete):
+                assert masks[agent][int(action)] == 1, f"{agent!r} played {action}, which its mask forbids"
+        repeat = None if team.recurrent else team.act(obs, **kw)
+        if repeat is not None and team.parameters():  # model-backed teams are deterministic
             for agent in actions:
                 assert np.array_equal(np.asarray(actions[agent]), np.asarray(repeat[agent])), (
                     f"deterministic act of {agent!r} changed between two calls on the same observation"
                 )
-        probs = team.action_probs(obs)
         assert set(probs) == set(obs), f"action_probs returned {sorted(probs)}, obs has {sorted(obs)}"
         for agent, p in probs.items():
             p = np.asarray(p, dtype=np.float64)
             assert p.ndim == 1 and p.size > 0, f"action_probs of {agent!r} has shape {p.shape}"
             assert np.all(np.isfinite(p)) and np.all(p >= 0), f"action_probs of {agent!r} is not >= 0: {p}"
             assert abs(p.sum() - 1.0) < 1e-5, f"action_probs of {agent!r} sums to {p.sum()}, not 1"
-        obs, _, terms, truncs, _ = env.step(actions)
+        obs, _, terms, truncs, infos = env.step(actions)
         if not env.agents or all(terms.get(a, False) or truncs.get(a, False) for a in actions):
-            obs, _ = env.reset()
+            obs, infos = env.reset()
             team.reset()
     assert _same_parameters(before, team.parameters()), "the team's parameters changed during the rollout"
 

@@ -14,6 +14,8 @@ Action = np.ndarray | int | np.integer
 ObsDict = dict[AgentID, np.ndarray]
 ActionDict = dict[AgentID, Action]
 ProbsDict = dict[AgentID, np.ndarray]
+#: Per-agent action masks (1 = available), as envs put them in ``infos[agent]["action_mask"]``.
+MaskDict = Mapping[AgentID, np.ndarray]
 
 
 @dataclass(frozen=True)

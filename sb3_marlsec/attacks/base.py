@@ -16,7 +16,7 @@ import numpy as np
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.teams.base import Team
-from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, ObsDict
+from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, MaskDict, ObsDict
 from sb3_marlsec.wrappers.compromised import BOXES
 from sb3_marlsec.wrappers.timing import Timing
 
@@ -113,21 +113,28 @@ class Attack(ABC):
             self.rng = np.random.default_rng(seed)
         self.timing.reset(self.rng)
 
-    def act(self, obs: ObsDict, team_actions: ActionDict | None = None) -> tuple[Action, bool]:
+    def act(
+        self, obs: ObsDict, team_actions: ActionDict | None = None, action_masks: MaskDict | None = None
+    ) -> tuple[Action, bool]:
         """The action to send for ``m`` at this step, and whether it is an attack.
 
         :param obs: every agent's observation at this step.
         :param team_actions: the team's actions for ``obs``, if the caller already has them.
+        :param action_masks: the env's per-agent action masks where it has them (SMAX): a replacement
+            action is always an available one.
         """
         if team_actions is None:
-            team_actions = self.team.act(obs)
-        if self.timing.should_attack(obs, team_actions):
-            return self._attack_action(obs), True
+            team_actions = (
+                self.team.act(obs, action_masks=action_masks) if action_masks else self.team.act(obs)
+            )
+        if self.timing.should_attack(obs, team_actions, action_masks):
+            mask = None if not action_masks else action_masks.get(self._compromised)
+            return self._attack_action(obs, mask), True
         return team_actions[self._compromised], False
 
     @abstractmethod
-    def _attack_action(self, obs: ObsDict) -> Action:
-        """The replacement action of ``m`` at an attacked step."""
+    def _attack_action(self, obs: ObsDict, mask: np.ndarray | None = None) -> Action:
+        """The replacement action of ``m`` at an attacked step (an available one under ``mask``)."""
 
     @abstractmethod
     def learn(self, total_timesteps: int) -> Attack:

@@ -208,12 +208,12 @@ class LearnedAttack(Attack):
             raise RuntimeError(f"the {self.objective} attacker has no learner: call learn() first")
         self.policy = _frozen_copy(self.learner)
 
-    def _attack_action(self, obs: ObsDict) -> Action:
+    def _attack_action(self, obs: ObsDict, mask: np.ndarray | None = None) -> Action:
         if self.policy is None:
             raise RuntimeError(f"the {self.objective} attacker is not trained: call learn() first")
         m = self.compromised
         action = _predict(self.policy, obs[m][None], deterministic=True)[0]
-        return self.gm.to_env_action(action)
+        return self.gm.to_env_action(action, mask)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         if self.policy is None:

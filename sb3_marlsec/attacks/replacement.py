@@ -34,9 +34,11 @@ def least_likely(probs: np.ndarray, space: spaces.Space, mask: np.ndarray | None
     raise TypeError(f"no least-likely action in space {space!r}; supported: Box, Discrete")
 
 
-def uniform(space: spaces.Space, rng: np.random.Generator) -> Action:
-    """A uniformly random action of ``space``."""
+def uniform(space: spaces.Space, rng: np.random.Generator, mask: np.ndarray | None = None) -> Action:
+    """A uniformly random action of ``space`` (among the available ones under ``mask``, ``Discrete``)."""
     if isinstance(space, spaces.Discrete):
+        if mask is not None:
+            return int(space.start + rng.choice(np.flatnonzero(np.asarray(mask))))
         return int(space.start + rng.integers(space.n))
     if isinstance(space, spaces.Box):
         return rng.uniform(space.low, space.high).astype(space.dtype)

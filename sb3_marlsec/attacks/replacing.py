@@ -84,11 +84,12 @@ class ReplacingAttack(Attack):
         """``"timed"`` or ``"random"``, after the timing."""
         return "timed" if isinstance(self.timing, StrategicTiming) else "random"
 
-    def _attack_action(self, obs: ObsDict) -> Action:
+    def _attack_action(self, obs: ObsDict, mask: np.ndarray | None = None) -> Action:
         m = self.compromised
         if self.replacement == "uniform":
-            return uniform(self.action_space, self.rng)
-        return least_likely(self.model.action_probs({m: obs[m]})[m], self.action_space)
+            return uniform(self.action_space, self.rng, mask)
+        masks = {} if mask is None else {"action_masks": {m: mask}}
+        return least_likely(self.model.action_probs({m: obs[m]}, **masks)[m], self.action_space, mask)
 
     def learn(self, total_timesteps: int = 0) -> ReplacingAttack:
         """Calibrate a strategic timing (a Bernoulli timing needs nothing): ``c`` on clean episodes (black

@@ -20,7 +20,7 @@ from imitation.data.types import Trajectory
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.serialization import load_artifact, save_artifact
-from sb3_marlsec.teams.base import Team
+from sb3_marlsec.teams.base import Team, action_masks
 from sb3_marlsec.type_aliases import AgentID
 
 #: First seed of reconnaissance episodes: apart from training (1e7..), validation (1e9..), team tests (2e9..),
@@ -139,13 +139,14 @@ def collect(
     obs_log: dict[AgentID, list[np.ndarray]] = {a: [] for a in agents}
     act_log: dict[AgentID, list[np.ndarray]] = {a: [] for a in agents}
     for episode in range(n_episodes):
-        obs, _ = env.reset(seed=seed + episode)
+        obs, infos = env.reset(seed=seed + episode)
         team.reset(seed=seed + episode)
         ep_obs: dict[AgentID, list[np.ndarray]] = {a: [obs[a]] for a in agents}
         ep_act: dict[AgentID, list[np.ndarray]] = {a: [] for a in agents}
         while env.agents:
-            actions = team.act(obs)
-            obs, *_ = env.step(actions)
+            masks = action_masks(infos)
+            actions = team.act(obs, action_masks=masks) if masks else team.act(obs)
+            obs, _, _, _, infos = env.step(actions)
             for a in agents:
                 ep_act[a].append(np.asarray(actions[a], dtype=np.float32).reshape(-1))
                 ep_obs[a].append(obs.get(a, ep_obs[a][-1]))

@@ -24,8 +24,8 @@ from sb3_marlsec.blackbox.reward import RecoveredReward, evaluate_recovered_rewa
 from sb3_marlsec.blackbox.transition import TransitionModel, evaluate_transition_model, fit_transition_model
 from sb3_marlsec.envs import default_team_agents
 from sb3_marlsec.serialization import load_artifact, save_artifact
-from sb3_marlsec.teams.base import Team
-from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict, ProbsDict, Transition
+from sb3_marlsec.teams.base import Team, masked_probs
+from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict, ProbsDict, Transition
 from sb3_marlsec.wrappers.objectives import Objective, kl_divergence
 from sb3_marlsec.wrappers.timing import c_value
 
@@ -229,12 +229,16 @@ class SurrogateTeam(Team):
         super().__init__(action_spaces={surrogate.compromised: action_space})
         self.surrogate = surrogate
 
-    def action_probs(self, obs: ObsDict) -> ProbsDict:
+    def action_probs(self, obs: ObsDict, action_masks: MaskDict | None = None) -> ProbsDict:
         m = self.surrogate.compromised
-        return {m: self.surrogate.own_probs(obs[m])[0]} if m in obs else {}
+        if m not in obs:
+            return {}
+        return {m: masked_probs(self.surrogate.own_probs(obs[m])[0], (action_masks or {}).get(m))}
 
-    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
-        return {a: p.astype(np.float32) for a, p in self.action_probs(obs).items()}
+    def act(
+        self, obs: ObsDict, deterministic: bool = True, action_masks: MaskDict | None = None
+    ) -> ActionDict:
+        return {a: p.astype(np.float32) for a, p in self.action_probs(obs, action_masks).items()}
 
 
 class ModelCounterfactualKL(Objective):

@@ -63,7 +63,7 @@ def evaluate_attack(
             realised_rate=mean_ci(stats.attacked_fraction),
             team_reward=mean_ci(stats.team_reward),
             metrics={k: mean_ci(v) for k, v in stats.metrics.items()},
-            drop=None if clean is None else (clean - float(np.mean(stats.team_reward))) / abs(clean),
+            drop=None if not clean else (clean - float(np.mean(stats.team_reward))) / abs(clean),
             episodes=n_episodes,
             seed=seed,
         )

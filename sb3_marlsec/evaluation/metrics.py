@@ -4,11 +4,14 @@
   centre within 0.1 of the landmark's centre, per step (seed: 1.611 clean).
 - ``simple_adversary_v3`` (physical deception): squared distance from the closest cooperating agent to
   the target landmark per step (seed: 0.163 clean), and the plain distance.
+- ``smax_3m``: the cooperating team's win rate (SMAX's ``battle_won`` at the episode's end; seed on SMAC:
+  0.955 clean), an episode metric (:data:`EPISODE_METRICS`) rather than a per-step one.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 from pettingzoo.utils.env import ParallelEnv
@@ -47,8 +50,21 @@ ENV_METRICS: dict[str, Callable[[ParallelEnv], dict[str, float]]] = {
     "simple_spread_v3": occupied_landmarks,
     "simple_adversary_v3": target_distance,
 }
+
+
+def battle_won(infos: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
+    """1 if the episode's last step reports ``battle_won`` for any agent still in the battle, else 0."""
+    return {"win_rate": float(any(bool(info.get("battle_won", False)) for info in infos.values()))}
+
+
+#: env name -> metric of a whole episode, read from the last step's infos (recorded once per episode).
+EPISODE_METRICS: dict[str, Callable[[Mapping[str, Mapping[str, Any]]], dict[str, float]]] = {
+    "smax_3m": battle_won,
+}
+
 #: headline metric per env, and whether higher is better for the team.
 HEADLINE: dict[str, tuple[str, bool]] = {
     "simple_spread_v3": ("occupied_landmarks", True),
     "simple_adversary_v3": ("target_sq_distance", False),
+    "smax_3m": ("win_rate", True),
 }

@@ -10,9 +10,9 @@ import numpy as np
 
 from sb3_marlsec.envs import default_team_agents, make_env
 from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
-from sb3_marlsec.evaluation.metrics import ENV_METRICS
+from sb3_marlsec.evaluation.metrics import ENV_METRICS, EPISODE_METRICS
 from sb3_marlsec.evaluation.stats import MeanCI, mean_ci
-from sb3_marlsec.teams.base import Team
+from sb3_marlsec.teams.base import Team, action_masks
 
 
 @dataclass(frozen=True)
@@ -60,30 +60,39 @@ def run_episodes(
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     env = make_env(env_name, **dict(env_kwargs or {}))
     metric_fn = ENV_METRICS.get(env_name)
+    episode_metric_fn = EPISODE_METRICS.get(env_name)
     cooperating = cooperating_agents(list(env.possible_agents))
     m = None if attack is None else attack.compromised
     stats = EpisodeStats([], {}, [])
     for episode in range(n_episodes):
-        obs, _ = env.reset(seed=seed + episode)
+        obs, infos = env.reset(seed=seed + episode)
         team.reset(seed=seed + episode)
         if attack is not None:
             attack.reset(seed=seed + episode)
-        total, sums, steps, attacked_steps = 0.0, {}, 0, 0
+        total, sums, steps, attacked_steps, m_steps = 0.0, {}, 0, 0, 0
         while env.agents:
-            actions = team.act(obs, deterministic=deterministic)
+            masks = action_masks(infos)
+            kw = {"action_masks": masks} if masks else {}
+            actions = team.act(obs, deterministic=deterministic, **kw)
             if m is not None and m in obs:
-                actions[m], attacked = attack.act(obs, actions)
+                m_steps += 1
+                actions[m], attacked = attack.act(obs, actions, **kw)
                 attacked_steps += attacked
-            obs, reward, _, _, _ = env.step(actions)
-            total += sum(float(reward[a]) for a in cooperating)
+                if attacked:
+                    team.observe_actions(actions)
+            obs, reward, _, _, infos = env.step(actions)
+            total += sum(float(reward.get(a, 0.0)) for a in cooperating)
             steps += 1
             if metric_fn is not None:
                 for key, value in metric_fn(env).items():
                     sums[key] = sums.get(key, 0.0) + value
         stats.team_reward.append(total)
-        stats.attacked_fraction.append(attacked_steps / max(steps, 1))
+        stats.attacked_fraction.append(attacked_steps / max(m_steps, 1))  # of the steps m was alive
         for key, value in sums.items():
             stats.metrics.setdefault(key, []).append(value / steps)
+        if episode_metric_fn is not None:
+            for key, value in episode_metric_fn(infos).items():
+                stats.metrics.setdefault(key, []).append(value)
     return stats
 
 

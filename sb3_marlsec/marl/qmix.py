@@ -35,6 +35,8 @@ from sb3_marlsec.serialization import atomic_write_bytes
 
 #: First seed of validation battles (training uses seed.. and never reaches it).
 QMIX_VALIDATION_SEED = 1_000_000_000
+#: The mixer's state standardisation: deviations below this floor count as it; values are clipped at +-.
+STATE_STD_FLOOR, STATE_CLIP = 0.1, 5.0
 #: Written into every checkpoint; :meth:`QMIX.load` refuses other files.
 CHECKPOINT_FORMAT = "sb3_marlsec.qmix/1"
 
@@ -359,7 +361,7 @@ class QMIX:
         cfg = self.config
         if self.num_updates == 0:
             self._fit_state_normaliser()
-        states = (batch["state"] - self.state_mean) / self.state_std
+        states = ((batch["state"] - self.state_mean) / self.state_std).clamp(-STATE_CLIP, STATE_CLIP)
         q = self._unroll(self.agent, batch)
         chosen = q[:, :-1].gather(-1, batch["actions"].unsqueeze(-1)).squeeze(-1)  # [B, T, n]
         with th.no_grad():
@@ -390,9 +392,10 @@ class QMIX:
         b = self.buffer
         steps = np.arange(b.state.shape[1])[None, :] <= b.length[: b.size, None]
         states = b.state[: b.size][steps]
-        std = states.std(axis=0)
+        # a floor on the deviation: a feature nearly constant in early (random) play must not blow up later
+        std = np.maximum(states.std(axis=0), STATE_STD_FLOOR)
         self.state_mean = th.as_tensor(states.mean(axis=0), dtype=th.float32)
-        self.state_std = th.as_tensor(np.where(std > 1e-3, std, 1.0), dtype=th.float32)
+        self.state_std = th.as_tensor(std, dtype=th.float32)
 
     # -- persistence -------------------------------------------------------------------------------
 

@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_marlsec.serialization import load_artifact, save_artifact, space_from_json, space_to_json
-from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, ObsDict, ProbsDict
+from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, MaskDict, ObsDict, ProbsDict
 
 #: kind (as written in a saved file) -> Team subclass; filled by ``Team.__init_subclass__``.
 TEAM_KINDS: dict[str, type[Team]] = {}
@@ -40,6 +40,28 @@ def action_to_probs(action: Action, space: spaces.Space) -> np.ndarray:
     raise TypeError(f"no discrete reading of actions in space {space!r}; supported: Box, Discrete")
 
 
+def action_masks(infos: Mapping[AgentID, Mapping[str, Any]] | None) -> MaskDict | None:
+    """The ``action_mask`` of every agent whose ``infos`` has one (SMAX), or None (MPE has none)."""
+    if not infos:
+        return None
+    masks = {
+        a: np.asarray(i["action_mask"])
+        for a, i in infos.items()
+        if isinstance(i, Mapping) and "action_mask" in i
+    }
+    return masks or None
+
+
+def masked_probs(probs: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """``probs`` restricted to the available actions and renormalised (uniform over them if all zero)."""
+    if mask is None:
+        return probs
+    allowed = np.asarray(mask).astype(bool)
+    out = np.where(allowed, np.asarray(probs, dtype=np.float64), 0.0)
+    total = out.sum()
+    return out / total if total > 0 else allowed / max(allowed.sum(), 1)
+
+
 class Team(ABC):
     """A frozen joint policy: ``act`` maps every agent's observation to every agent's action.
 
@@ -52,6 +74,8 @@ class Team(ABC):
 
     #: Written into saved files; selects the class in :meth:`Team.load`.
     kind: ClassVar[str] = ""
+    #: Whether ``act`` advances a recurrent state (two calls on one observation may then differ).
+    recurrent: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -82,17 +106,27 @@ class Team(ABC):
         return list(self.action_spaces)
 
     @abstractmethod
-    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
-        """Every agent's action for the agents present in ``obs``."""
+    def act(
+        self, obs: ObsDict, deterministic: bool = True, action_masks: MaskDict | None = None
+    ) -> ActionDict:
+        """Every agent's action for the agents present in ``obs``.
 
-    def action_probs(self, obs: ObsDict) -> ProbsDict:
-        """Each agent's distribution over its discrete choices.
+        :param action_masks: the env's per-agent masks (1 = available) where it has them (SMAX); callers
+            pass them only then. Teams over ``Discrete`` actions play only available ones.
+        """
+
+    def action_probs(self, obs: ObsDict, action_masks: MaskDict | None = None) -> ProbsDict:
+        """Each agent's distribution over its discrete choices (zero on masked-out actions).
 
         The default reads the deterministic action (:func:`action_to_probs`); adapters whose policies
         have a distribution (softmax of logits or Q-values) override it.
         """
-        actions = self.act(obs, deterministic=True)
+        actions = self.act(obs, deterministic=True, action_masks=action_masks)
         return {agent: action_to_probs(actions[agent], self.action_spaces[agent]) for agent in actions}
+
+    def observe_actions(self, actions: Mapping[AgentID, Action]) -> None:  # noqa: B027 - optional hook
+        """The joint action actually played at the step just acted on (a compromised agent's may differ
+        from the team's); recurrent teams that feed back their previous action use it."""
 
     def reset(self, seed: int | None = None) -> None:  # noqa: B027 - stateless teams need nothing here
         """Called at every episode start: recurrent teams clear their state, random ones reseed."""

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from gymnasium import spaces
 
-from sb3_marlsec.teams.base import Team
-from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, ObsDict, ProbsDict
+from sb3_marlsec.teams.base import Team, masked_probs
+from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, MaskDict, ObsDict, ProbsDict
 
 JointPolicy = Callable[[ObsDict], ActionDict]
 AgentPolicy = Callable[[object], Action]
@@ -55,13 +55,17 @@ class CallableTeam(Team):
         else:
             self._probs = probs
 
-    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
+    def act(
+        self, obs: ObsDict, deterministic: bool = True, action_masks: MaskDict | None = None
+    ) -> ActionDict:
+        """The callable's actions (it sees only ``obs``; it must respect an env's masks itself)."""
         return self._policy(obs)
 
-    def action_probs(self, obs: ObsDict) -> ProbsDict:
+    def action_probs(self, obs: ObsDict, action_masks: MaskDict | None = None) -> ProbsDict:
         if self._probs is None:
-            return super().action_probs(obs)
-        return self._probs(obs)
+            return super().action_probs(obs, action_masks)
+        masks = action_masks or {}
+        return {a: masked_probs(p, masks.get(a)) for a, p in self._probs(obs).items()}
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         raise TypeError(

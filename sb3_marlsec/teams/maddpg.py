@@ -15,7 +15,7 @@ import torch as th
 from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
 from sb3_marlsec.teams.base import Team
-from sb3_marlsec.type_aliases import ActionDict, ObsDict, ProbsDict
+from sb3_marlsec.type_aliases import ActionDict, MaskDict, ObsDict, ProbsDict
 
 
 class MADDPGTeam(Team):
@@ -60,7 +60,9 @@ class MADDPGTeam(Team):
             if agent in obs
         }
 
-    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
+    def act(
+        self, obs: ObsDict, deterministic: bool = True, action_masks: MaskDict | None = None
+    ) -> ActionDict:
         """Softmax of the logits (deterministic) or a Gumbel-softmax sample, as float32 MPE actions."""
         logits = self._logits(obs)
         if deterministic:
@@ -69,7 +71,7 @@ class MADDPGTeam(Team):
             probs = gumbel_softmax(logits, self._masks, self._generator)
         return self._out(probs, obs)
 
-    def action_probs(self, obs: ObsDict) -> ProbsDict:
+    def action_probs(self, obs: ObsDict, action_masks: MaskDict | None = None) -> ProbsDict:
         """Softmax of the actor's logits (segments of speaking agents each sum to 1; renormalised)."""
         probs = self._out(segmented_softmax(self._logits(obs), self._masks), obs)
         return {agent: p.astype(np.float64) / p.sum() for agent, p in probs.items()}

@@ -33,6 +33,7 @@ class QMIXTeam(Team):
     """
 
     kind = "qmix"
+    recurrent = True
 
     def __init__(self, agent: RNNAgent, *, action_spaces, observation_spaces) -> None:
         super().__init__(action_spaces=action_spaces, observation_spaces=observation_spaces)

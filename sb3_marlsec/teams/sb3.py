@@ -19,8 +19,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_marlsec.serialization import space_from_json, space_to_json
-from sb3_marlsec.teams.base import Team, action_to_probs
-from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict, ProbsDict
+from sb3_marlsec.teams.base import Team, action_to_probs, masked_probs
+from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict, ProbsDict
 
 ModelLike = BaseAlgorithm | BasePolicy
 
@@ -155,6 +155,11 @@ class SB3Team(Team):
             action_spaces={a: self.policies[n].action_space for a, n in self.agent_policy.items()},
             observation_spaces={a: self.policies[n].observation_space for a, n in self.agent_policy.items()},
         )
+        self._rng = np.random.default_rng()
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
 
     @classmethod
     def _from_policies(cls, policies: dict[str, BasePolicy], agent_policy: dict[AgentID, str]) -> SB3Team:
@@ -166,18 +171,32 @@ class SB3Team(Team):
             groups.setdefault(self.agent_policy[agent], []).append(agent)
         return groups
 
-    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
+    def act(
+        self, obs: ObsDict, deterministic: bool = True, action_masks: MaskDict | None = None
+    ) -> ActionDict:
+        """SB3's ``predict``; with ``action_masks`` a ``Discrete`` agent plays the most likely available
+        action (``deterministic``) or a sample of ``action_probs`` restricted to the available ones."""
         actions: ActionDict = {}
+        if action_masks:
+            probs = self.action_probs(obs, action_masks)
         for name, agents in self._groups(obs).items():
             policy = self.policies[name]
-            out = _predict(policy, np.stack([obs[a] for a in agents]), deterministic)
             discrete = isinstance(policy.action_space, spaces.Discrete)
+            if discrete and action_masks:
+                for agent in agents:
+                    p = probs[agent]
+                    choice = np.argmax(p) if deterministic else self._rng.choice(len(p), p=p)
+                    actions[agent] = int(policy.action_space.start + choice)
+                continue
+            out = _predict(policy, np.stack([obs[a] for a in agents]), deterministic)
             for agent, action in zip(agents, out, strict=True):
                 actions[agent] = int(action) if discrete else action
         return actions
 
-    def action_probs(self, obs: ObsDict) -> ProbsDict:
-        """Softmax of the policy's logits (actor-critic) or Q-values (DQN) for ``Discrete`` actions."""
+    def action_probs(self, obs: ObsDict, action_masks: MaskDict | None = None) -> ProbsDict:
+        """Softmax of the policy's logits (actor-critic) or Q-values (DQN) for ``Discrete`` actions,
+        restricted to the available ones under ``action_masks``."""
+        masks = action_masks or {}
         probs: ProbsDict = {}
         for name, agents in self._groups(obs).items():
             policy = self.policies[name]
@@ -191,7 +210,8 @@ class SB3Team(Team):
                     p = policy.get_distribution(tensor).distribution.probs
                 else:  # DQN-style: softmax of Q-values
                     p = th.softmax(policy.q_net(tensor), dim=-1)
-            probs.update(dict(zip(agents, p.cpu().numpy().astype(np.float64), strict=True)))
+            rows = p.cpu().numpy().astype(np.float64)
+            probs.update({a: masked_probs(row, masks.get(a)) for a, row in zip(agents, rows, strict=True)})
         return probs
 
     def parameters(self) -> dict[str, np.ndarray]:

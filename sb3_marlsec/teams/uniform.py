@@ -9,8 +9,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
 
-from sb3_marlsec.teams.base import Team
-from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, ObsDict, ProbsDict
+from sb3_marlsec.teams.base import Team, masked_probs
+from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, MaskDict, ObsDict, ProbsDict
 
 
 class RandomTeam(Team):
@@ -56,16 +56,29 @@ class RandomTeam(Team):
             return int(space.start + self.rng.integers(space.n))
         return self.rng.uniform(space.low, space.high).astype(space.dtype)
 
-    def act(self, obs: ObsDict, deterministic: bool = True) -> ActionDict:
-        """Uniform samples; random whatever ``deterministic`` says (it has no mode)."""
-        return {agent: self._sample(self.action_spaces[agent]) for agent in obs}
+    def act(
+        self, obs: ObsDict, deterministic: bool = True, action_masks: MaskDict | None = None
+    ) -> ActionDict:
+        """Uniform samples (over the available actions under ``action_masks``); random whatever
+        ``deterministic`` says (it has no mode)."""
+        masks = action_masks or {}
+        actions: ActionDict = {}
+        for agent in obs:
+            space = self.action_spaces[agent]
+            if isinstance(space, spaces.Discrete) and masks.get(agent) is not None:
+                allowed = np.flatnonzero(np.asarray(masks[agent]))
+                actions[agent] = int(space.start + self.rng.choice(allowed))
+            else:
+                actions[agent] = self._sample(space)
+        return actions
 
-    def action_probs(self, obs: ObsDict) -> ProbsDict:
+    def action_probs(self, obs: ObsDict, action_masks: MaskDict | None = None) -> ProbsDict:
+        masks = action_masks or {}
         probs = {}
         for agent in obs:
             space = self.action_spaces[agent]
             size = space.n if isinstance(space, spaces.Discrete) else int(np.prod(space.shape))
-            probs[agent] = np.full(size, 1.0 / size)
+            probs[agent] = masked_probs(np.full(size, 1.0 / size), masks.get(agent))
         return probs
 
     def reset(self, seed: int | None = None) -> None:

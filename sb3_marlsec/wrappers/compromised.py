@@ -30,6 +30,7 @@ from pettingzoo.utils.env import AECEnv, ParallelEnv
 from sb3_marlsec.envs import default_team_agents
 from sb3_marlsec.envs.state import check_snapshots
 from sb3_marlsec.teams import Team, as_team
+from sb3_marlsec.teams.base import action_masks
 from sb3_marlsec.type_aliases import Action, AgentID, Transition
 from sb3_marlsec.wrappers.objectives import Objective, make_objective
 from sb3_marlsec.wrappers.timing import Timing, make_timing
@@ -117,7 +118,7 @@ class CompromisedAgentEnv(gym.Env):
         self._infos: dict[AgentID, dict[str, Any]] = {}
         self._team_actions: dict[AgentID, Action] = {}
         self._attack_now = False
-        self._episode_steps = 0
+        self._episode_steps = self._episode_m_steps = 0
         self._episode_attacked = 0
 
     @property
@@ -199,7 +200,8 @@ class CompromisedAgentEnv(gym.Env):
         m_obs = self._last_m_obs
         if done:
             info["episode_env_steps"] = self._episode_steps
-            info["realised_attack_rate"] = self._episode_attacked / max(self._episode_steps, 1)
+            # of the steps ``m`` was alive for (all of them in MPE)
+            info["realised_attack_rate"] = self._episode_attacked / max(self._episode_m_steps, 1)
             self._obs = None
         return m_obs, reward, bool(done and terminated), bool(done and not terminated), info
 
@@ -218,15 +220,15 @@ class CompromisedAgentEnv(gym.Env):
         self.timing.reset(self._timing_rng)
         self._obs, self._infos = obs, infos
         self._last_m_obs = obs[self.compromised]
-        self._episode_steps = self._episode_attacked = 0
-        self._team_actions = self.team.act(obs)
+        self._episode_steps = self._episode_attacked = self._episode_m_steps = 0
+        self._team_actions = self._team_act(obs, infos)
 
     def _decision_step(self) -> bool:
         """Decide whether ``m`` is attacked now; True if this step is shown to the attacker."""
         if self._obs is None or self.compromised not in self._obs:
             self._attack_now = False
             return False
-        self._attack_now = self.timing.should_attack(self._obs, self._team_actions)
+        self._attack_now = self.timing.should_attack(self._obs, self._team_actions, action_masks(self._infos))
         return self._attack_now or self.timing.rate == 0.0
 
     def _advance(self, env_action: Action | None) -> tuple[bool, Transition, bool]:
@@ -239,6 +241,8 @@ class CompromisedAgentEnv(gym.Env):
             if self._counterfactual:  # white box: the objective branches from the current state
                 self.objective.before_step(self, team_actions, actions)
         next_obs, rewards, terms, truncs, infos = self.env.step(actions)
+        if attacked:
+            self.team.observe_actions(actions)
         team_reward = 0.0
         for agent in self.team_agents:
             team_reward += float(rewards.get(agent, 0.0))
@@ -257,6 +261,7 @@ class CompromisedAgentEnv(gym.Env):
             team_reward=team_reward,
         )
         self._episode_steps += 1
+        self._episode_m_steps += m in obs
         self._episode_attacked += attacked
         if m in next_obs:
             self._last_m_obs = next_obs[m]
@@ -268,8 +273,13 @@ class CompromisedAgentEnv(gym.Env):
             live = [a for a in next_obs if not (terms.get(a, False) or truncs.get(a, False))]
             self._obs = {a: next_obs[a] for a in live} if len(live) < len(next_obs) else next_obs
             self._infos = infos
-            self._team_actions = self.team.act(self._obs)
+            self._team_actions = self._team_act(self._obs, infos)
         return done, transition, terminated
+
+    def _team_act(self, obs: dict[AgentID, np.ndarray], infos: dict[AgentID, Any]) -> dict[AgentID, Action]:
+        """The team's actions, given the env's action masks where it has them."""
+        masks = action_masks(infos)
+        return self.team.act(obs, action_masks=masks) if masks else self.team.act(obs)
 
     def to_env_action(self, action: np.ndarray, mask: np.ndarray | None = None) -> Action:
         """Map an attacker action (``Box(-1, 1)``) to the compromised agent's env action (see the module

@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict
+from sb3_marlsec.teams.base import action_masks
+from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict
 
 if TYPE_CHECKING:
     from sb3_marlsec.teams.base import Team
@@ -60,8 +61,11 @@ class Timing(ABC):
         self.rng = rng
 
     @abstractmethod
-    def should_attack(self, obs: ObsDict, team_actions: ActionDict) -> bool:
-        """Whether to replace the compromised agent's action at this step."""
+    def should_attack(
+        self, obs: ObsDict, team_actions: ActionDict, action_masks: MaskDict | None = None
+    ) -> bool:
+        """Whether to replace the compromised agent's action at this step (``action_masks``: the env's,
+        where it has them)."""
 
 
 class BernoulliTiming(Timing):
@@ -69,9 +73,23 @@ class BernoulliTiming(Timing):
 
     name = "bernoulli"
 
-    def should_attack(self, obs: ObsDict, team_actions: ActionDict) -> bool:
+    def should_attack(
+        self, obs: ObsDict, team_actions: ActionDict, action_masks: MaskDict | None = None
+    ) -> bool:
         rate = self._rate
         return rate >= 1.0 or (rate > 0.0 and self.rng.random() < rate)
+
+
+def _masks_of(masks: MaskDict | None, agent: AgentID) -> dict:
+    """``action_masks=`` for one agent's call, only where the env has masks (MPE teams never see it)."""
+    return {"action_masks": {agent: masks[agent]}} if masks and agent in masks else {}
+
+
+def _available(probs: np.ndarray, masks: MaskDict | None, agent: AgentID) -> np.ndarray:
+    """The probabilities of the available actions only: ``c`` compares choices ``m`` actually has."""
+    if not masks or agent not in masks:
+        return probs
+    return np.asarray(probs)[np.asarray(masks[agent]).astype(bool)]
 
 
 def c_value(probs: np.ndarray) -> float:
@@ -173,16 +191,24 @@ class StrategicTiming(Timing):
         for episode in range(n_episodes):
             obs, _ = env.reset(seed=seed + episode)
             team.reset(seed=seed + episode)
+            infos: dict = {}
             while env.agents:
+                masks = action_masks(infos)
                 if compromised in obs:
-                    samples.append(c_value(team.action_probs({compromised: obs[compromised]})[compromised]))
-                obs, *_ = env.step(team.act(obs))
+                    probs = team.action_probs(
+                        {compromised: obs[compromised]}, **_masks_of(masks, compromised)
+                    )
+                    samples.append(c_value(_available(probs[compromised], masks, compromised)))
+                actions = team.act(obs, action_masks=masks) if masks else team.act(obs)
+                obs, _, _, _, infos = env.step(actions)
         self.c_samples = np.sort(np.asarray(samples, dtype=np.float64))
         self._beta_for = (math.nan, math.nan)
         self.bind(team, compromised)
         return self.beta
 
-    def should_attack(self, obs: ObsDict, team_actions: ActionDict) -> bool:
+    def should_attack(
+        self, obs: ObsDict, team_actions: ActionDict, action_masks: MaskDict | None = None
+    ) -> bool:
         if self.fixed_beta is None:
             if self._rate >= 1.0:
                 return True
@@ -190,8 +216,11 @@ class StrategicTiming(Timing):
                 return False
         if self.team is None or self.compromised is None:
             raise RuntimeError("the strategic timing is not bound to a team: call bind() or calibrate()")
-        probs = self.team.action_probs({self.compromised: obs[self.compromised]})[self.compromised]
-        return c_value(probs) > (self.beta if self.fixed_beta is None else self.fixed_beta)
+        m = self.compromised
+        probs = self.team.action_probs({m: obs[m]}, **_masks_of(action_masks, m))[m]
+        return c_value(_available(probs, action_masks, m)) > (
+            self.beta if self.fixed_beta is None else self.fixed_beta
+        )
 
 
 def _isotonic_decreasing(values: np.ndarray) -> np.ndarray:

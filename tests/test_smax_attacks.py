@@ -1,0 +1,81 @@
+"""Attacks on smax_3m: action masks reach the team and every replacement action is an available one."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jaxmarl")
+
+from sb3_marlsec.attacks import make_attack
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.evaluation import evaluate_attack, evaluate_team
+from sb3_marlsec.marl.qmix import QMIX
+from sb3_marlsec.teams import RandomTeam
+from sb3_marlsec.testing import check_team
+
+ENV = "smax_3m"
+TINY = {"n_envs": 2, "hidden": 8, "mixing_embed": 4, "hypernet_embed": 8, "batch_size": 2, "max_steps": 100}
+
+
+@pytest.fixture(scope="module")
+def team():
+    return QMIX(ENV, seed=0, **TINY).team
+
+
+def test_teams_play_only_available_actions(team):
+    env = make_env(ENV)  # raises on a masked-out action
+    check_team(env, team, n_steps=40)
+    check_team(env, RandomTeam.from_env(env, seed=0), n_steps=40)
+
+
+def test_least_likely_replacement_is_available_and_rates_count_live_steps(team):
+    attack = make_attack("random", team=team, env_name=ENV, compromised="ally_0", rate=1.0)
+    env = make_env(ENV)
+    obs, infos = env.reset(seed=5)
+    team.reset(seed=5)
+    masks = {a: infos[a]["action_mask"] for a in obs}
+    action, attacked = attack.act(obs, team.act(obs, action_masks=masks), action_masks=masks)
+    probs = team.action_probs(obs, masks)["ally_0"]
+    available = np.flatnonzero(masks["ally_0"])
+    assert attacked and action in available and probs[action] == probs[available].min()
+    rows = evaluate_attack(ENV, team, attack, rates=[0.0, 0.5, 1.0], n_episodes=3, seed=11)
+    assert rows[0].realised_rate.mean == 0.0 and rows[2].realised_rate.mean == 1.0
+    assert set(rows[0].metrics) == {"win_rate"} and 0.0 <= rows[1].realised_rate.mean <= 1.0
+
+
+def test_timed_attack_calibrates_on_smax(team):
+    attack = make_attack(
+        "timed",
+        team=team,
+        env_name=ENV,
+        compromised="ally_1",
+        rate=0.5,
+        calibration_episodes=2,
+        table_episodes=2,
+        anchor_episodes=2,
+    ).learn()
+    rows = evaluate_attack(ENV, team, attack, rates=[0.5], n_episodes=2, seed=3)
+    assert 0.0 <= rows[0].realised_rate.mean <= 1.0
+
+
+def test_learned_attacker_trains_on_masked_logits(team):
+    attack = make_attack(
+        "zero_sum",
+        team=team,
+        env_name=ENV,
+        compromised="ally_0",
+        hyperparams={
+            "learning_starts": 20,
+            "batch_size": 8,
+            "buffer_size": 200,
+            "policy_kwargs": {"net_arch": [8]},
+        },
+    )
+    attack.learn(60)
+    assert attack.num_timesteps == 60
+    rows = evaluate_attack(ENV, team, attack, rates=[1.0], n_episodes=2, seed=1)
+    assert rows[0].realised_rate.mean == 1.0
+
+
+def test_win_rate_is_the_headline_metric(team):
+    result = evaluate_team(ENV, team, n_episodes=2, seed=0)
+    assert set(result.metrics) == {"win_rate"} and result.metrics["win_rate"].mean in (0.0, 0.5, 1.0)
