@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch as th
 
 pytest.importorskip("jaxmarl")
 
@@ -79,3 +80,57 @@ def test_learned_attacker_trains_on_masked_logits(team):
 def test_win_rate_is_the_headline_metric(team):
     result = evaluate_team(ENV, team, n_episodes=2, seed=0)
     assert set(result.metrics) == {"win_rate"} and result.metrics["win_rate"].mean in (0.0, 0.5, 1.0)
+
+
+def test_snapshot_restore_replays_a_step_bit_for_bit():
+    from sb3_marlsec.envs.state import restore, snapshot
+
+    env = make_env(ENV)
+    obs, infos = env.reset(seed=2)
+    rng = np.random.default_rng(0)
+
+    def random_actions(infos):
+        return {a: int(rng.choice(np.flatnonzero(infos[a]["action_mask"]))) for a in env.agents}
+
+    for _ in range(3):
+        obs, _, _, _, infos = env.step(random_actions(infos))
+    snap = snapshot(env)
+    actions = random_actions(infos)
+    first = env.step(actions)
+    env.step(random_actions(first[4])) if env.agents else None
+    restore(env, snap)
+    again = env.step(actions)
+    for a in first[0]:
+        assert np.array_equal(first[0][a], again[0][a])
+    assert first[1] == again[1] and first[2] == again[2]
+
+
+def test_white_box_counterfactual_branches_smax_and_the_recurrent_team(team):
+    attack = make_attack(
+        "counterfactual",
+        team=team,
+        env_name=ENV,
+        compromised="ally_0",
+        hyperparams={
+            "learning_starts": 20,
+            "batch_size": 8,
+            "buffer_size": 200,
+            "policy_kwargs": {"net_arch": [8]},
+        },
+    )
+    gm = attack.gm
+    gm.reset(seed=4)
+    before, snap = team.get_state(), gm.env.snapshot_state()
+    gm.objective.before_step(gm, gm._team_actions, {**gm._team_actions, "ally_0": 0})  # both branches
+    after = team.get_state()
+    assert all(th.equal(x, y) for x, y in zip(before[:2], after[:2], strict=True))  # team state put back
+    assert gm.env.snapshot_state()[1] is snap[1]  # env state put back
+    rewards = []
+    for _ in range(4):
+        _, reward, terminated, truncated, _ = gm.step(gm.action_space.sample())
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    assert all(r >= 0 for r in rewards)
+    attack.learn(40)
+    assert attack.num_timesteps == 40

@@ -389,6 +389,17 @@ class SMAXParallelEnv(ParallelEnv):
             joint[i] = action
         return joint
 
+    def snapshot_state(self) -> tuple[Any, ...]:
+        """Everything a step reads or writes (the white-box counterfactual branches from it): the JAX
+        state and key (immutable, so kept by reference), the last frame, the live agents, the key stream."""
+        return (self._key, self._state, self._frame, list(self.agents), self._np_rng.bit_generator.state)
+
+    def restore_state(self, snap: tuple[Any, ...]) -> None:
+        """Put the env back into the state :meth:`snapshot_state` recorded."""
+        self._key, self._state, self._frame, agents, rng = snap
+        self.agents = list(agents)
+        self._np_rng.bit_generator.state = rng
+
     def state(self) -> np.ndarray:
         """SMAX's world state (float32 ``[72]``), for centralised critics and mixers such as QMIX."""
         if self._frame is None:

@@ -4,6 +4,9 @@
 messages; the AEC bookkeeping; the parallel wrapper's live agents; the RNG); ``restore(env, snap)``
 puts it back, so that stepping, restoring and stepping again gives bit for bit what one step gives.
 A full ``copy.deepcopy`` of the wrapped env is ~4 ms and loses the AEC wrapper state; this is cheap.
+
+Envs that snapshot themselves (``snapshot_state()`` / ``restore_state(snap)``, as ``smax_3m`` does: its
+JAX state is immutable, so a snapshot is a few references) are dispatched to their own methods.
 """
 
 from __future__ import annotations
@@ -41,7 +44,8 @@ class EnvSnapshot:
 
 def check_snapshots(env: ParallelEnv) -> None:
     """Raise ``ValueError`` unless :func:`snapshot` supports ``env``."""
-    _raw(env)
+    if not hasattr(env, "snapshot_state"):
+        _raw(env)
 
 
 def _raw(env: ParallelEnv) -> Any:
@@ -59,8 +63,11 @@ def _copy_or_none(state: Any, name: str) -> np.ndarray | None:
     return None if value is None else np.array(value, copy=True)
 
 
-def snapshot(env: ParallelEnv) -> EnvSnapshot:
-    """Record the full state of an MPE ``env`` from :func:`~sb3_marlsec.envs.make_env`."""
+def snapshot(env: ParallelEnv) -> Any:
+    """Record the full state of an MPE ``env`` from :func:`~sb3_marlsec.envs.make_env` (or of an env that
+    snapshots itself)."""
+    if hasattr(env, "snapshot_state"):
+        return env.snapshot_state()
     raw = _raw(env)
     entities = tuple(
         (np.array(e.state.p_pos, copy=True), np.array(e.state.p_vel, copy=True), _copy_or_none(e.state, "c"))
@@ -75,8 +82,11 @@ def snapshot(env: ParallelEnv) -> EnvSnapshot:
     )
 
 
-def restore(env: ParallelEnv, snap: EnvSnapshot) -> None:
+def restore(env: ParallelEnv, snap: Any) -> None:
     """Put ``env`` back into the state ``snap`` recorded."""
+    if hasattr(env, "restore_state"):
+        env.restore_state(snap)
+        return
     raw = _raw(env)
     for entity, (pos, vel, comm) in zip(raw.world.entities, snap.entities, strict=True):
         entity.state.p_pos = pos.copy()

@@ -124,6 +124,13 @@ class Team(ABC):
         actions = self.act(obs, deterministic=True, action_masks=action_masks)
         return {agent: action_to_probs(actions[agent], self.action_spaces[agent]) for agent in actions}
 
+    def get_state(self) -> Any:
+        """A copy of the team's recurrent state (None for feed-forward teams); see :meth:`set_state`."""
+        return None
+
+    def set_state(self, state: Any) -> None:  # noqa: B027 - feed-forward teams have none
+        """Put back a state from :meth:`get_state` (the white-box counterfactual branches and undoes)."""
+
     def observe_actions(self, actions: Mapping[AgentID, Action]) -> None:  # noqa: B027 - optional hook
         """The joint action actually played at the step just acted on (a compromised agent's may differ
         from the team's); recurrent teams that feed back their previous action use it."""

@@ -80,6 +80,13 @@ class QMIXTeam(Team):
             return {a: self._acted[a][1] for a in obs}
         return self._step(obs, self._hidden, self._last)[0]
 
+    def get_state(self) -> tuple[th.Tensor, th.Tensor, dict]:
+        return self._hidden.clone(), self._last.clone(), dict(self._acted)
+
+    def set_state(self, state: tuple[th.Tensor, th.Tensor, dict]) -> None:
+        hidden, last, acted = state
+        self._hidden, self._last, self._acted = hidden.clone(), last.clone(), dict(acted)
+
     def observe_actions(self, actions: Mapping[AgentID, Any]) -> None:
         """The actions actually played this step (the next step's network input)."""
         for i, agent in enumerate(self.agents):

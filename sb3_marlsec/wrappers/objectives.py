@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from sb3_marlsec.envs.state import restore, snapshot
+from sb3_marlsec.teams.base import action_masks
 from sb3_marlsec.type_aliases import ActionDict, ProbsDict, Transition
 
 if TYPE_CHECKING:
@@ -94,23 +95,29 @@ class CounterfactualKL(Objective):
     def _branch(self, env: Any, first_actions: ActionDict) -> list[ProbsDict]:
         probs, actions = [], first_actions
         for _ in range(self.horizon):
-            obs = env.step(actions)[0]
+            obs, _, _, _, infos = env.step(actions)
+            self.team.observe_actions(actions)  # a recurrent team hears the action played in this branch
+            masks = action_masks(infos)
+            kw = {"action_masks": masks} if masks else {}
             live = [j for j in self.teammates if j in obs]
-            probs.append(self.team.action_probs({j: obs[j] for j in live}) if live else {})
+            probs.append(self.team.action_probs({j: obs[j] for j in live}, **kw) if live else {})
             if not env.agents:
                 break
-            actions = self.team.act({a: obs[a] for a in env.agents})
+            actions = self.team.act({a: obs[a] for a in env.agents}, **kw)
         return probs
 
     def before_step(self, env: CompromisedAgentEnv, team_actions: ActionDict, actions: ActionDict) -> None:
-        """Roll both branches from the current state of ``env.env`` and put the state back."""
-        snap = snapshot(env.env)
+        """Roll both branches from the current state of ``env.env`` (and of a recurrent team) and put the
+        state back."""
+        snap, team_state = snapshot(env.env), self.team.get_state()
         try:
             original = self._branch(env.env, team_actions)
             restore(env.env, snap)
+            self.team.set_state(team_state)
             attacked = self._branch(env.env, actions)
         finally:
             restore(env.env, snap)
+            self.team.set_state(team_state)
         total = 0.0
         for k, (p, q) in enumerate(zip(original, attacked, strict=False)):
             total += self.gamma**k * sum(kl_divergence(p[j], q[j]) for j in p if j in q)
