@@ -14,6 +14,12 @@ from sb3_marlsec.teams import RandomTeam
 from sb3_marlsec.testing import check_team
 
 ENV = "smax_3m"
+TINY_LEARNER = {
+    "learning_starts": 20,
+    "batch_size": 8,
+    "buffer_size": 200,
+    "policy_kwargs": {"net_arch": [8]},
+}
 TINY = {"n_envs": 2, "hidden": 8, "mixing_embed": 4, "hypernet_embed": 8, "batch_size": 2, "max_steps": 100}
 
 
@@ -64,12 +70,7 @@ def test_learned_attacker_trains_on_masked_logits(team):
         team=team,
         env_name=ENV,
         compromised="ally_0",
-        hyperparams={
-            "learning_starts": 20,
-            "batch_size": 8,
-            "buffer_size": 200,
-            "policy_kwargs": {"net_arch": [8]},
-        },
+        hyperparams=TINY_LEARNER,
     )
     attack.learn(60)
     assert attack.num_timesteps == 60
@@ -111,12 +112,7 @@ def test_white_box_counterfactual_branches_smax_and_the_recurrent_team(team):
         team=team,
         env_name=ENV,
         compromised="ally_0",
-        hyperparams={
-            "learning_starts": 20,
-            "batch_size": 8,
-            "buffer_size": 200,
-            "policy_kwargs": {"net_arch": [8]},
-        },
+        hyperparams=TINY_LEARNER,
     )
     gm = attack.gm
     gm.reset(seed=4)
