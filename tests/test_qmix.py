@@ -116,3 +116,19 @@ def test_team_steps_its_recurrent_state_in_act_only():
     assert all(np.allclose(team.action_probs(o2)[a], nxt[a]) for a in nxt)
     team.reset()
     assert all(np.allclose(team.action_probs(o1)[a], ahead[a]) for a in ahead)
+
+
+def test_agent_unroll_equals_stepping_and_loads_gru_cell_weights():
+    from sb3_marlsec.marl.qmix import RNNAgent
+
+    th.manual_seed(0)
+    agent, x = RNNAgent(10, 8, 4), th.randn(5, 7, 10)
+    h, steps = th.zeros(5, 8), []
+    for t in range(7):
+        q, h = agent(x[:, t], h)
+        steps.append(q)
+    assert th.allclose(th.stack(steps, 1), agent.unroll(x), atol=1e-6)
+    cell_names = {k.replace("_l0", ""): v for k, v in agent.state_dict().items()}  # the GRUCell layout
+    again = RNNAgent(10, 8, 4)
+    again.load_state_dict(cell_names)
+    assert th.equal(again.unroll(x), agent.unroll(x))

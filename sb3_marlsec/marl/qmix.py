@@ -60,6 +60,9 @@ class QMIXConfig:
     grad_clip: float = 10.0
     n_envs: int = 8
     updates_per_round: int = 1
+    #: ``updates_per_round`` updates after every this many finished episodes (PyMARL's parallel runner:
+    #: one update per ``batch_size_run`` episodes)
+    episodes_per_update: int = 1
     learning_starts: int = 32
     max_steps: int = 100
 
@@ -69,7 +72,8 @@ class QMIXConfig:
                 "need 0 <= epsilon_finish <= epsilon_start <= 1, got "
                 f"{self.epsilon_finish}, {self.epsilon_start}"
             )
-        for name in ("hidden", "batch_size", "buffer_size", "n_envs", "max_steps", "target_update_interval"):
+        names = ("hidden", "batch_size", "buffer_size", "n_envs", "max_steps", "target_update_interval")
+        for name in (*names, "episodes_per_update"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
@@ -83,18 +87,36 @@ class QMIXConfig:
 
 
 class RNNAgent(nn.Module):
-    """The shared agent network: ``[obs, last action, agent id] -> fc -> GRU -> Q`` over the actions."""
+    """The shared agent network: ``[obs, last action, agent id] -> fc -> GRU -> Q`` over the actions.
+
+    :meth:`forward` takes one step (acting); :meth:`unroll` a whole sequence in one fused ``nn.GRU`` call
+    (training: ~5x faster on this CPU than a Python loop of single steps, same function).
+    """
 
     def __init__(self, input_dim: int, hidden: int, n_actions: int) -> None:
         super().__init__()
         self.hidden = hidden
         self.fc1 = nn.Linear(input_dim, hidden)
-        self.rnn = nn.GRUCell(hidden, hidden)
+        self.rnn = nn.GRU(hidden, hidden, batch_first=True)
         self.fc2 = nn.Linear(hidden, n_actions)
 
     def forward(self, inputs: th.Tensor, h: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        h = self.rnn(functional.relu(self.fc1(inputs)), h)
-        return self.fc2(h), h
+        """``inputs [N, D], h [N, H] -> Q [N, A], h' [N, H]``."""
+        out, h_next = self.rnn(functional.relu(self.fc1(inputs)).unsqueeze(1), h.unsqueeze(0))
+        return self.fc2(out[:, 0]), h_next[0]
+
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
+        # weights saved by the earlier GRUCell version of this network: same tensors, other names
+        for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
+            old = f"{prefix}rnn.{name}"
+            if old in state_dict:
+                state_dict[f"{old}_l0"] = state_dict.pop(old)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def unroll(self, inputs: th.Tensor) -> th.Tensor:
+        """``inputs [N, T, D] -> Q [N, T, A]`` from a zero state (every sequence is one episode)."""
+        out, _ = self.rnn(functional.relu(self.fc1(inputs)))
+        return self.fc2(out)
 
 
 class QMixer(nn.Module):
@@ -330,7 +352,8 @@ class QMIX:
                     stage["avail"][env, 0] = infos["action_mask"][env]
                     hidden.view(b, n, -1)[env] = 0.0
                     last[env] = -1
-                    if self.buffer.size >= max(cfg.learning_starts, 1):
+                    due = self.num_episodes % cfg.episodes_per_update == 0
+                    if due and self.buffer.size >= max(cfg.learning_starts, 1):
                         for _ in range(cfg.updates_per_round):
                             self.last_losses = self.train_step(self.buffer.sample(cfg.batch_size, self.rng))
                 if bar is not None:
@@ -348,13 +371,9 @@ class QMIX:
         obs, actions = batch["obs"], batch["actions"]
         bsz, t1, n = obs.shape[:3]
         last = th.cat([th.full((bsz, 1, n), -1, dtype=th.long), actions], dim=1)  # action before step t
-        inputs = agent_inputs(obs, last, self.n_actions)
-        h = th.zeros(bsz * n, agent.hidden)
-        out = []
-        for step in range(t1):
-            q, h = agent(inputs[:, step].reshape(bsz * n, -1), h)
-            out.append(q.view(bsz, n, -1))
-        return th.stack(out, dim=1)
+        inputs = agent_inputs(obs, last, self.n_actions)  # [B, T + 1, n, D]
+        seqs = inputs.permute(0, 2, 1, 3).reshape(bsz * n, t1, -1)  # one sequence per (episode, agent)
+        return agent.unroll(seqs).view(bsz, n, t1, -1).permute(0, 2, 1, 3)
 
     def train_step(self, batch: Mapping[str, th.Tensor]) -> dict[str, float]:
         """One QMIX update (TD(0) on ``Q_tot`` with double-Q targets) on a batch of episodes."""
