@@ -21,13 +21,29 @@ import yaml
 
 from sb3_marlsec import zoo
 from sb3_marlsec.evaluation import evaluate_team
-from sb3_marlsec.marl.maddpg import TEST_SEED, VALIDATION_SEED
+from sb3_marlsec.marl.maddpg import TEST_SEED
 from sb3_marlsec.teams import Team
 
 #: env -> (headline metric, goal, higher is better, the seed's figure)
 GOALS = {
     "simple_spread_v3": ("occupied_landmarks", 1.60, True, "seed paper 1.611"),
     "simple_adversary_v3": ("target_sq_distance", 0.17, False, "seed paper 0.163"),
+    "smax_3m": ("win_rate", 0.95, True, "seed paper 0.955 on SMAC 3m; SMAX numbers are not SMAC numbers"),
+}
+
+#: algo -> what the card says the team is
+ABOUT = {
+    "maddpg": (
+        'Trained with `sb3_marlsec.marl.MADDPG` (Lowe et al. 2017; batched over agents) on `make_env("{env}")`\n'
+        "(PettingZoo 1.24.3 MPE, 25-step episodes, continuous actions). Actors only (frozen `MADDPGTeam`); every agent,\n"
+        "the adversary included, plays its own trained policy."
+    ),
+    "qmix": (
+        'Trained with `sb3_marlsec.marl.qmix.QMIX` (Rashid et al. 2018) on `make_env("{env}")`: JaxMARL 0.2.0\'s SMAX\n'
+        "`3m` (3 marines a side, heuristic enemy, 100-step limit), an SC2-free re-implementation of SMAC's map.\n"
+        "**SMAX numbers are not SMAC numbers.** The shared GRU agent network only (frozen `QMIXTeam`: greedy over the\n"
+        "available actions, `action_probs` = softmax of the Q-values over them)."
+    ),
 }
 
 
@@ -79,30 +95,33 @@ def main() -> None:
         if reached < asked
         else f"the run's {asked:,} env steps"
     )
+    seeds_line = (
+        f"training battles from `seed * 10**6 + episode`, {config['hyperparams'].get('n_envs', 8)} at once"
+        if algo == "qmix"
+        else "training env seeds `10000000 * (seed + 1) + episode`"
+    )
     hp = yaml.safe_dump(config["hyperparams"], sort_keys=False).strip().replace("\n", "\n    ")
     card = folder / "README.md"
     card.write_text(
         f"""# {algo}/{env_name}: {algo.upper()} victim team
 
-Trained with `sb3_marlsec.marl.MADDPG` (Lowe et al. 2017; batched over agents) on `make_env("{env_name}")`
-(PettingZoo 1.24.3 MPE, 25-step episodes, continuous actions). Actors only (frozen `MADDPGTeam`); every agent,
-the adversary included, plays its own trained policy.
+{ABOUT[algo].format(env=env_name)}
 
 - command: `{command}`
   (hyperparameters: `hyperparams/{algo}.yml` at this commit), then
   `python scripts/zoo_add_team.py --run {args.run} --which {args.which} --episodes {args.episodes}`
-- seed: {seed}; training env seeds `10000000 * (seed + 1) + episode`; {length}
+- seed: {seed}; {seeds_line}; {length}
 - this team: the {"best validation" if args.which == "best" else "last"} checkpoint, at **{chosen["timesteps"]:,} env steps**,
   **{chosen["wall_time"] / 60:.1f} min** of training wall time on this 2-core CPU ({platform.machine()}, 1 torch thread,
   another training run sharing the machine)
-- validation (model selection): {records[0]["episodes"]} episodes per evaluation, seeds {VALIDATION_SEED}..
+- validation (model selection): {records[0]["episodes"]} episodes per evaluation, seeds {records[0]["seed"]}..
 - resolved hyperparameters:
     {hp}
 
 ## Clean metrics (DESIGN.md §5)
 
 {args.episodes} episodes on test seeds {TEST_SEED}..{TEST_SEED + args.episodes - 1} (never used in training or
-validation), deterministic actions (softmax of the logits), 95% Student-t CI over episodes:
+validation), deterministic actions ({"greedy" if algo == "qmix" else "softmax of the logits"}), 95% Student-t CI over episodes:
 
 - team reward (sum over the cooperating agents' returns): **{result.team_reward.mean:.3f} ± {result.team_reward.half_width:.3f}**
 {metrics}
