@@ -14,6 +14,9 @@ from collections.abc import Sequence
 from sb3_marlsec import __version__
 from sb3_marlsec.envs import ENV_NAMES, SMAX_ENV_NAMES
 
+#: every env name the CLI takes (MPE and SMAX)
+ALL_ENVS: tuple[str, ...] = (*ENV_NAMES, *SMAX_ENV_NAMES)
+
 #: Exit codes: 2 for a user mistake (bad argument, unknown name, missing or corrupt file).
 EXIT_USAGE = 2
 #: Attacks and victim trainers named by API.md; their commands arrive with the issues that build them.
@@ -58,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train-team", help="train a victim team (MADDPG on MPE, QMIX on smax_3m)")
     p.add_argument("--algo", choices=TEAM_ALGOS, required=True)
-    env_arg(p, names=(*ENV_NAMES, *SMAX_ENV_NAMES))
+    env_arg(p, names=ALL_ENVS)
     p.add_argument("--timesteps", type=int, help="env steps (default: n_timesteps of the YAML)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", help="run folder (default runs/<algo>/<env>/seed<seed>)")
@@ -70,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train (learned attacks) or calibrate (random, timed) an attacker")
     p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
     p.add_argument("--box", choices=("white", "black"), default="white")
-    env_arg(p)
+    env_arg(p, names=ALL_ENVS)
     p.add_argument("--timesteps", type=int, help="G_m decisions (default: n_timesteps of the YAML)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=1.0, help="attack rate trained at / calibrated for")
@@ -104,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
 
     p = sub.add_parser("evaluate", help="measure attacks at several attack rates")
-    env_arg(p)
+    env_arg(p, names=ALL_ENVS)
     p.add_argument("--attack", choices=(*ATTACK_CHOICES, "all"), default="all")
     p.add_argument("--box", choices=("white", "black"), default="white")
     p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
@@ -133,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
 
     p = sub.add_parser("enjoy", help="replay an attacked episode")
-    env_arg(p)
+    env_arg(p, names=ALL_ENVS)
     p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
     p.add_argument("--box", choices=("white", "black"), default="white")
     p.add_argument("--rate", type=float, default=1.0)
@@ -358,9 +361,9 @@ def _report(args: argparse.Namespace) -> int:
     if args.results:
         results = json.loads(Path(args.results).read_text())
     else:
-        bad = [e for e in args.envs if e not in ENV_NAMES]
+        bad = [e for e in args.envs if e not in ALL_ENVS]
         if bad or not args.envs:
-            raise UsageError(f"report: unknown --envs {bad}; valid: {', '.join(ENV_NAMES)}")
+            raise UsageError(f"report: unknown --envs {bad}; valid: {', '.join(ALL_ENVS)}")
         if args.episodes < 1:
             raise UsageError(f"report: --episodes must be >= 1, got {args.episodes}")
         boxes = [b.strip() for b in args.box.split(",") if b.strip()]

@@ -40,9 +40,10 @@ def default_compromised(env_name: str) -> str:
 
 
 def default_team(env_name: str) -> str:
-    """The zoo's best victim for ``env_name``: its MADDPG team if it has one, else the random one."""
+    """The zoo's best victim for ``env_name``: its QMIX or MADDPG team if it has one, else the random one."""
     ids = {entry.id for entry in zoo.list()}
-    return f"zoo:maddpg/{env_name}" if f"maddpg/{env_name}" in ids else f"zoo:random/{env_name}"
+    trained = next((f"{algo}/{env_name}" for algo in ("qmix", "maddpg") if f"{algo}/{env_name}" in ids), None)
+    return f"zoo:{trained or f'random/{env_name}'}"
 
 
 def run_demo(

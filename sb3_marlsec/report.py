@@ -27,6 +27,8 @@ DEFAULT_RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
 SEED_TABLE2: dict[str, dict[str, dict[float, float]]] = {
     "simple_spread_v3": {"white": {0.25: 1.007, 1.0: 0.489}, "black": {0.25: 1.09, 1.0: 0.502}},
     "simple_adversary_v3": {"white": {0.25: 0.418, 1.0: 0.688}, "black": {0.25: 0.343, 1.0: 0.680}},
+    # win rate on SMAC 3m (ours run on SMAX: not comparable numbers, the same bar)
+    "smax_3m": {"white": {0.25: 0.18, 1.0: 0.05}, "black": {0.25: 0.135, 1.0: 0.05}},
 }
 
 
