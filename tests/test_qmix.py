@@ -132,3 +132,14 @@ def test_agent_unroll_equals_stepping_and_loads_gru_cell_weights():
     again = RNNAgent(10, 8, 4)
     again.load_state_dict(cell_names)
     assert th.equal(again.unroll(x), agent.unroll(x))
+
+
+def test_lambda_returns_are_monte_carlo_at_one_and_td_at_zero():
+    from sb3_marlsec.marl.qmix import lambda_returns
+
+    r, d = th.tensor([[1.0, 0.0, 2.0, 0.0]]), th.tensor([[0.0, 0.0, 1.0, 0.0]])
+    filled, v = th.tensor([[1.0, 1.0, 1.0, 0.0]]), th.tensor([[5.0, 6.0, 7.0, 8.0]])
+    mc = lambda_returns(r, d, filled, v, 0.9, 1.0)[0, :3]
+    assert th.allclose(mc, th.tensor([1 + 0.9 * 1.8, 1.8, 2.0]))
+    td = lambda_returns(r, d, filled, v, 0.9, 0.0)[0, :3]
+    assert th.allclose(td, th.tensor([1 + 0.9 * 5, 0.9 * 6, 2.0]))

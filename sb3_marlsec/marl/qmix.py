@@ -58,6 +58,8 @@ class QMIXConfig:
     epsilon_finish: float = 0.05
     epsilon_anneal_steps: int = 100_000
     grad_clip: float = 10.0
+    #: 0: one-step TD targets (PyMARL); > 0: TD(lambda) returns over the episode (pymarl2's QMIX uses 0.6)
+    td_lambda: float = 0.0
     n_envs: int = 8
     updates_per_round: int = 1
     #: ``updates_per_round`` updates after every this many finished episodes (PyMARL's parallel runner:
@@ -145,6 +147,28 @@ class QMixer(nn.Module):
         w2 = th.abs(self.hyper_w2(s)).view(-1, self.embed, 1)
         b2 = self.hyper_b2(s).view(-1, 1, 1)
         return (th.bmm(hidden, w2) + b2).view(*lead)
+
+
+def lambda_returns(
+    reward: th.Tensor,
+    terminal: th.Tensor,
+    filled: th.Tensor,
+    next_value: th.Tensor,
+    gamma: float,
+    lam: float,
+) -> th.Tensor:
+    """TD(lambda) targets ``G_t = r_t + gamma (1 - d_t) [(1 - lambda) V(t + 1) + lambda G_{t + 1}]`` of
+    ``[B, T]`` episodes (``filled`` marks real steps; ``next_value[:, t]`` is the target ``Q_tot`` at
+    ``t + 1``). ``lam = 0`` gives the one-step targets ``r_t + gamma (1 - d_t) V(t + 1)``."""
+    one_step = reward + gamma * (1.0 - terminal) * next_value
+    if lam == 0.0:
+        return one_step
+    out = one_step.clone()
+    for t in reversed(range(reward.shape[1] - 1)):
+        blended = (1.0 - lam) * next_value[:, t] + lam * out[:, t + 1]
+        recursive = reward[:, t] + gamma * (1.0 - terminal[:, t]) * blended
+        out[:, t] = th.where(filled[:, t + 1] > 0, recursive, one_step[:, t])  # the episode's last step: r
+    return out
 
 
 def agent_inputs(obs: np.ndarray | th.Tensor, last_actions: th.Tensor, n_actions: int) -> th.Tensor:
@@ -391,7 +415,9 @@ class QMIX:
             target_chosen = target_q.gather(-1, pick).squeeze(-1)
             target_chosen = th.where(avail_next.any(-1), target_chosen, th.zeros_like(target_chosen))
             target_tot = self.target_mixer(target_chosen, states[:, 1:])
-            y = batch["reward"] + cfg.gamma * (1.0 - batch["terminal"]) * target_tot
+            y = lambda_returns(
+                batch["reward"], batch["terminal"], batch["filled"], target_tot, cfg.gamma, cfg.td_lambda
+            )
         q_tot = self.mixer(chosen, states[:, :-1])
         filled = batch["filled"]
         td = (q_tot - y) * filled
