@@ -29,6 +29,7 @@ import yaml
 from sb3_marlsec import zoo
 from sb3_marlsec.attack_training import default_attack_out, train_attack
 from sb3_marlsec.attacks import LEARNED_OBJECTIVES, load_attack
+from sb3_marlsec.demo import default_team
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.report import REPORT_SEED, SEED_TABLE2
@@ -82,7 +83,7 @@ def main() -> None:
     parser.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    args.team = f"zoo:maddpg/{args.env}"
+    args.team = default_team(args.env)  # the zoo's trained victim (QMIX on smax_3m, MADDPG on MPE)
     metric, higher_better = HEADLINE[args.env]
     learned = args.attack in LEARNED_OBJECTIVES
     seeds = [int(s) for s in args.seeds.split(",")] if learned else [0]
