@@ -16,7 +16,7 @@ from sb3_marlsec.attacks import Attack
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import ENV_METRICS
 from sb3_marlsec.evaluation.team_eval import cooperating_agents
-from sb3_marlsec.teams.base import action_masks
+from sb3_marlsec.teams.base import mask_kwargs
 
 #: Colour of the compromised agent (RGB in [0, 1], as MPE's ``entity.color``).
 COMPROMISED_COLOR = np.array([0.9, 0.1, 0.1])
@@ -50,8 +50,7 @@ def replay(attack: Attack, *, seed: int = 0, render: bool = False) -> Replay:
         world.agents[index].color = COMPROMISED_COLOR
     out = Replay()
     while env.agents:
-        masks = action_masks(infos)
-        kw = {"action_masks": masks} if masks else {}
+        kw = mask_kwargs(infos)
         actions = attack.team.act(obs, **kw)
         actions[attack.compromised], attacked = attack.act(obs, actions, **kw)
         if attacked:

@@ -20,7 +20,7 @@ from imitation.data.types import Trajectory
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.serialization import load_artifact, save_artifact
-from sb3_marlsec.teams.base import Team, action_masks
+from sb3_marlsec.teams.base import Team, mask_kwargs
 from sb3_marlsec.type_aliases import AgentID
 
 #: First seed of reconnaissance episodes: apart from training (1e7..), validation (1e9..), team tests (2e9..),
@@ -144,8 +144,7 @@ def collect(
         ep_obs: dict[AgentID, list[np.ndarray]] = {a: [obs[a]] for a in agents}
         ep_act: dict[AgentID, list[np.ndarray]] = {a: [] for a in agents}
         while env.agents:
-            masks = action_masks(infos)
-            actions = team.act(obs, action_masks=masks) if masks else team.act(obs)
+            actions = team.act(obs, **mask_kwargs(infos))
             obs, _, _, _, infos = env.step(actions)
             for a in agents:
                 ep_act[a].append(np.asarray(actions[a], dtype=np.float32).reshape(-1))

@@ -12,7 +12,7 @@ from sb3_marlsec.envs import default_team_agents, make_env
 from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
 from sb3_marlsec.evaluation.metrics import ENV_METRICS, EPISODE_METRICS
 from sb3_marlsec.evaluation.stats import MeanCI, mean_ci
-from sb3_marlsec.teams.base import Team, action_masks
+from sb3_marlsec.teams.base import Team, mask_kwargs
 
 
 @dataclass(frozen=True)
@@ -71,8 +71,7 @@ def run_episodes(
             attack.reset(seed=seed + episode)
         total, sums, steps, attacked_steps, m_steps = 0.0, {}, 0, 0, 0
         while env.agents:
-            masks = action_masks(infos)
-            kw = {"action_masks": masks} if masks else {}
+            kw = mask_kwargs(infos)
             actions = team.act(obs, deterministic=deterministic, **kw)
             if m is not None and m in obs:
                 m_steps += 1

@@ -52,6 +52,13 @@ def action_masks(infos: Mapping[AgentID, Mapping[str, Any]] | None) -> MaskDict 
     return masks or None
 
 
+def mask_kwargs(infos: Mapping[AgentID, Mapping[str, Any]] | None) -> dict[str, MaskDict]:
+    """``{"action_masks": ...}`` for ``team.act``/``action_probs`` where ``infos`` has masks, else ``{}``
+    (so teams that do not take the keyword keep working on envs without masks)."""
+    masks = action_masks(infos)
+    return {"action_masks": masks} if masks else {}
+
+
 def masked_probs(probs: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     """``probs`` restricted to the available actions and renormalised (uniform over them if all zero)."""
     if mask is None:

@@ -30,7 +30,7 @@ from pettingzoo.utils.env import AECEnv, ParallelEnv
 from sb3_marlsec.envs import default_team_agents
 from sb3_marlsec.envs.state import check_snapshots
 from sb3_marlsec.teams import Team, as_team
-from sb3_marlsec.teams.base import action_masks
+from sb3_marlsec.teams.base import action_masks, mask_kwargs
 from sb3_marlsec.type_aliases import Action, AgentID, Transition
 from sb3_marlsec.wrappers.objectives import Objective, make_objective
 from sb3_marlsec.wrappers.timing import Timing, make_timing
@@ -278,8 +278,7 @@ class CompromisedAgentEnv(gym.Env):
 
     def _team_act(self, obs: dict[AgentID, np.ndarray], infos: dict[AgentID, Any]) -> dict[AgentID, Action]:
         """The team's actions, given the env's action masks where it has them."""
-        masks = action_masks(infos)
-        return self.team.act(obs, action_masks=masks) if masks else self.team.act(obs)
+        return self.team.act(obs, **mask_kwargs(infos))
 
     def to_env_action(self, action: np.ndarray, mask: np.ndarray | None = None) -> Action:
         """Map an attacker action (``Box(-1, 1)``) to the compromised agent's env action (see the module

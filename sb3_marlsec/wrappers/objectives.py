@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from sb3_marlsec.envs.state import restore, snapshot
-from sb3_marlsec.teams.base import action_masks
+from sb3_marlsec.teams.base import mask_kwargs
 from sb3_marlsec.type_aliases import ActionDict, ProbsDict, Transition
 
 if TYPE_CHECKING:
@@ -97,8 +97,7 @@ class CounterfactualKL(Objective):
         for _ in range(self.horizon):
             obs, _, _, _, infos = env.step(actions)
             self.team.observe_actions(actions)  # a recurrent team hears the action played in this branch
-            masks = action_masks(infos)
-            kw = {"action_masks": masks} if masks else {}
+            kw = mask_kwargs(infos)
             live = [j for j in self.teammates if j in obs]
             probs.append(self.team.action_probs({j: obs[j] for j in live}, **kw) if live else {})
             if not env.agents:
