@@ -31,6 +31,8 @@ from sb3_marlsec.serialization import atomic_write_bytes
 
 TEAM_ALGOS = ("maddpg", "qmix")
 #: Keys of ``hyperparams/<algo>.yml`` that configure the run rather than the algorithm.
+#: hyperparameters ``--resume`` may change (the optimisers' step size), per team algorithm
+RESUME_CHANGEABLE = {"maddpg": ("learning_rate",), "qmix": ("lr",)}
 RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "env_kwargs")
 RUN_DEFAULTS = {
     "n_timesteps": 1_000_000,
@@ -65,6 +67,25 @@ def default_out(algo: str, env_name: str, seed: int) -> Path:
     return Path("runs") / algo / env_name / f"seed{seed}"
 
 
+def _resume_changes(algo: str, saved: Mapping[str, Any], given: Mapping[str, Any]) -> dict[str, Any]:
+    """The hyperparameters a ``--resume`` may change: only the step size (a decay, say); any other
+    ``--hp`` must repeat the saved value, so a resumed run never silently trains something else."""
+    allowed = RESUME_CHANGEABLE[algo]
+    changed: dict[str, Any] = {}
+    for key, value in given.items():
+        if key not in saved:
+            raise ValueError(f"unknown hyperparameter {key!r} for {algo}; valid: {sorted(saved)}")
+        if value == saved[key] or (isinstance(value, (list, tuple)) and list(value) == list(saved[key])):
+            continue
+        if key not in allowed:
+            raise ValueError(
+                f"--resume cannot change {key!r} (saved {saved[key]!r}, given {value!r}); "
+                f"changeable on resume: {list(allowed)}"
+            )
+        changed[key] = value
+    return changed
+
+
 def _resolve(algo: str, env_name: str, overrides: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     config = load_hyperparams(algo, env_name, dict(overrides))
     run = {**RUN_DEFAULTS, **{k: config.pop(k) for k in RUN_KEYS if k in config}}
@@ -95,10 +116,13 @@ def train_team(
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())
         run, config = saved["run"], saved["hyperparams"]
-        run.update({k: v for k, v in dict(overrides or {}).items() if k in RUN_KEYS})
+        given = dict(overrides or {})
+        run.update({k: v for k, v in given.items() if k in RUN_KEYS})
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
-        trainer = _trainer_class(algo).load(checkpoint)
+        changed = _resume_changes(algo, config, {k: v for k, v in given.items() if k not in RUN_KEYS})
+        config.update(changed)
+        trainer = _trainer_class(algo).load(checkpoint, **changed)
     else:
         run, config = _resolve(algo, env_name, overrides or {})
         if timesteps is not None:

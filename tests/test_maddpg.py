@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch as th
+import yaml
 
 from sb3_marlsec import CompromisedAgentEnv
 from sb3_marlsec.cli import main
@@ -258,3 +259,38 @@ def test_batched_update_equals_per_agent_update(env_name):
         got = [p.grad[i] for p in (*algo.actor.weights, *algo.actor.biases)]
         for g, w in zip(got, want, strict=True):
             np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-6)
+
+
+def test_resume_may_change_only_the_step_size(tmp_path):
+    from sb3_marlsec.training import train_team
+
+    out = tmp_path / "run"
+    run = {"eval_freq": 1000, "eval_episodes": 2, "checkpoint_freq": 1000}
+    train_team(
+        "maddpg", "simple_spread_v3", timesteps=200, out=out, overrides={**TINY, **run}, tensorboard=False
+    )
+    with pytest.raises(
+        ValueError, match=r"cannot change 'batch_size' \(saved 32, given 64\).*\['learning_rate'\]"
+    ):
+        train_team(
+            "maddpg", "simple_spread_v3", timesteps=300, out=out, resume=True, overrides={"batch_size": 64}
+        )
+    with pytest.raises(ValueError, match=r"unknown hyperparameter 'lr' for maddpg; valid: \["):
+        train_team("maddpg", "simple_spread_v3", timesteps=300, out=out, resume=True, overrides={"lr": 0.1})
+    same = {"batch_size": TINY["batch_size"], "learning_rate": 3e-4}  # repeating a saved value is fine
+    train_team(
+        "maddpg", "simple_spread_v3", timesteps=300, out=out, resume=True, overrides=same, tensorboard=False
+    )
+    resumed = MADDPG.load(out / "checkpoint.pt")
+    assert resumed.num_timesteps == 300 and resumed.config.learning_rate == 3e-4
+    for opt in (resumed.actor_opt, resumed.critic_opt):
+        assert [g["lr"] for g in opt.param_groups] == [3e-4]  # the optimiser steps with the new rate
+    assert yaml.safe_load((out / "config.yml").read_text())["hyperparams"]["learning_rate"] == 3e-4
+
+
+def test_checkpoints_written_during_learn_carry_the_elapsed_wall_time():
+    algo, seen = MADDPG("simple_spread_v3", seed=0, **TINY), []
+    algo.learn(
+        200, callback=lambda a: seen.append(a.state_dict(include_buffer=False)["counters"]["wall_time"])
+    )
+    assert len(seen) >= 2 and 0 < seen[0] < seen[-1] <= algo.wall_time

@@ -97,8 +97,11 @@ def test_train_team_qmix_run_folder_and_resume(tmp_path):
     assert result.num_timesteps >= 100 and (out / "checkpoint.pt").exists() and (out / "team.npz").exists()
     assert result.best["metric"] == "win_rate" and 0.0 <= result.best["value"] <= 1.0
     assert isinstance(Team.load(out / "best_team.npz"), QMIXTeam)
-    again = train_team("qmix", "smax_3m", timesteps=160, out=out, resume=True, tensorboard=False)
+    again = train_team(
+        "qmix", "smax_3m", timesteps=160, out=out, resume=True, overrides={"lr": 1e-5}, tensorboard=False
+    )
     assert again.num_timesteps >= 160
+    assert [g["lr"] for g in QMIX.load(out / "checkpoint.pt").optimizer.param_groups] == [1e-5]
 
 
 def test_team_steps_its_recurrent_state_in_act_only():

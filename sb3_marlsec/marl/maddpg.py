@@ -233,6 +233,8 @@ class MADDPG:
                                 self.train_step(self.buffer.sample(cfg.batch_size, self.rng))
                 self.num_episodes += n_envs
                 self.episode_returns.extend(returns.tolist())
+                now = time.perf_counter()  # keep wall_time current for checkpoints the callback writes
+                self.wall_time, start = self.wall_time + now - start, now
                 if callback is not None and callback(self) is False:
                     break
         finally:
@@ -340,6 +342,9 @@ class MADDPG:
         algo = cls(state["env_name"], state["seed"], env_kwargs=state["env_kwargs"], **config)
         for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
             getattr(algo, name).load_state_dict(state[name])
+        for opt in (algo.actor_opt, algo.critic_opt):  # a loaded optimiser state carries the saved lr
+            for group in opt.param_groups:
+                group["lr"] = algo.config.learning_rate
         algo.rng.bit_generator.state = state["rng"]
         algo.generator.set_state(state["generator"])
         counters = state["counters"]

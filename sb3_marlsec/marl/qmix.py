@@ -382,6 +382,8 @@ class QMIX:
                             self.last_losses = self.train_step(self.buffer.sample(cfg.batch_size, self.rng))
                 if bar is not None:
                     bar.update(b)
+                now = time.perf_counter()  # keep wall_time current for checkpoints the callback writes
+                self.wall_time, start = self.wall_time + now - start, now
                 if callback is not None and callback(self) is False:
                     break
         finally:
@@ -490,6 +492,8 @@ class QMIX:
         algo = cls(data["env_name"], data["seed"], data["env_kwargs"], **{**data["config"], **overrides})
         for name in ("agent", "mixer", "target_agent", "target_mixer", "optimizer"):
             getattr(algo, name).load_state_dict(data[name])
+        for group in algo.optimizer.param_groups:  # a loaded optimiser state carries the saved lr
+            group["lr"] = algo.config.lr
         algo.state_mean, algo.state_std = data["state_mean"], data["state_std"]
         c = data["counters"]
         algo.num_timesteps, algo.num_episodes = c["num_timesteps"], c["num_episodes"]
