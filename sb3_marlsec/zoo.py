@@ -11,8 +11,10 @@ kind, env, file, sha256 and model card. Loading never unpickles (files are ``.np
 from __future__ import annotations
 
 import builtins
+import contextlib
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -182,14 +184,31 @@ def add_entry(
         root=str(root),
     )
     manifest = root / MANIFEST
-    data: dict[str, Any] = json.loads(manifest.read_text()) if manifest.is_file() else {"entries": []}
-    records = [e for e in data["entries"] if not (e["id"] == entry_id and e["kind"] == kind)]
     record = asdict(entry)
     del record["root"]
-    records.append(record)
-    data["entries"] = sorted(records, key=lambda e: (e["kind"], e["id"]))
-    atomic_write_bytes(manifest, (json.dumps(data, indent=2) + "\n").encode())
+    with _manifest_lock(root):  # read-modify-write: two processes adding at once must not drop an entry
+        data: dict[str, Any] = json.loads(manifest.read_text()) if manifest.is_file() else {"entries": []}
+        records = [e for e in data["entries"] if not (e["id"] == entry_id and e["kind"] == kind)]
+        records.append(record)
+        data["entries"] = sorted(records, key=lambda e: (e["kind"], e["id"]))
+        atomic_write_bytes(manifest, (json.dumps(data, indent=2) + "\n").encode())
     return entry
+
+
+@contextlib.contextmanager
+def _manifest_lock(root: Path) -> Iterator[None]:
+    """An exclusive advisory lock on ``root/.manifest.lock`` (POSIX ``flock``; a no-op where missing)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    with open(root / ".manifest.lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 #: ``zoo.list()`` (API.md); named ``list_entries`` inside this module to keep the builtin usable.

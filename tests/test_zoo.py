@@ -1,5 +1,7 @@
+import multiprocessing
 import pickle
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,3 +105,31 @@ def test_zoo_attackers_load_frozen_and_act(env):
         assert attacked and attack.action_space.contains(np.asarray(action, dtype=np.float32))
     after = zoo.load_team("maddpg", env).parameters()
     assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def _add_many(root: str, worker: int, n: int) -> None:
+    folder = Path(root) / "random" / "simple_tag_v3"
+    for i in range(n):
+        zoo.add_entry(
+            kind="team",
+            algo=f"w{worker}i{i}",
+            env="simple_tag_v3",
+            file=folder / "team.npz",
+            card=folder / "README.md",
+            root=root,
+        )
+
+
+def test_parallel_additions_never_drop_an_entry(zoo_copy):
+    folder = zoo_copy / "random" / "simple_tag_v3"
+    RandomTeam.from_env(make_env("simple_tag_v3"), seed=0).save(folder / "team.npz")
+    (folder / "README.md").write_text("# card\n")
+    before = len(zoo.list())
+    context = multiprocessing.get_context("fork")
+    workers = [context.Process(target=_add_many, args=(str(zoo_copy), w, 15)) for w in range(4)]
+    for p in workers:
+        p.start()
+    for p in workers:
+        p.join(timeout=60)
+    assert [p.exitcode for p in workers] == [0] * 4
+    assert len(zoo.list()) == before + 60  # every read-modify-write of the manifest kept the others' entries
