@@ -57,6 +57,13 @@ def main() -> None:
     parser.add_argument(
         "--command", help="the exact training command (default: the run's config.yml 'command')"
     )
+    parser.add_argument(
+        "--wall-correction-s",
+        type=float,
+        default=0.0,
+        help="seconds to add to the recorded wall time: runs resumed from a checkpoint that an older "
+        "version wrote mid-run record it short by the time since that run's previous start",
+    )
     args = parser.parse_args()
 
     config = yaml.safe_load((args.run / "config.yml").read_text())
@@ -100,6 +107,12 @@ def main() -> None:
         if algo == "qmix"
         else "training env seeds `10000000 * (seed + 1) + episode`"
     )
+    correction = (
+        f"; {args.wall_correction_s:.0f} s added to the recorded {chosen['wall_time']:.0f} s, which a resume "
+        "from a checkpoint written mid-run by an older version understated"
+        if args.wall_correction_s
+        else ""
+    )
     hp = yaml.safe_dump(config["hyperparams"], sort_keys=False).strip().replace("\n", "\n    ")
     card = folder / "README.md"
     card.write_text(
@@ -112,8 +125,8 @@ def main() -> None:
   `python scripts/zoo_add_team.py --run {args.run} --which {args.which} --episodes {args.episodes}`
 - seed: {seed}; {seeds_line}; {length}
 - this team: the {"best validation" if args.which == "best" else "last"} checkpoint, at **{chosen["timesteps"]:,} env steps**,
-  **{chosen["wall_time"] / 60:.1f} min** of training wall time on this 2-core CPU ({platform.machine()}, 1 torch thread,
-  another training run sharing the machine)
+  **{(chosen["wall_time"] + args.wall_correction_s) / 60:.1f} min** of training wall time on this 2-core CPU ({platform.machine()}, 1 torch thread,
+  another training run sharing the machine{correction})
 - validation (model selection): {records[0]["episodes"]} episodes per evaluation, seeds {records[0]["seed"]}..
 - resolved hyperparameters:
     {hp}
