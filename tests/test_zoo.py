@@ -1,6 +1,6 @@
-import multiprocessing
 import pickle
 import shutil
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -125,11 +125,8 @@ def test_parallel_additions_never_drop_an_entry(zoo_copy):
     RandomTeam.from_env(make_env("simple_tag_v3"), seed=0).save(folder / "team.npz")
     (folder / "README.md").write_text("# card\n")
     before = len(zoo.list())
-    context = multiprocessing.get_context("fork")
-    workers = [context.Process(target=_add_many, args=(str(zoo_copy), w, 15)) for w in range(4)]
-    for p in workers:
-        p.start()
-    for p in workers:
-        p.join(timeout=60)
-    assert [p.exitcode for p in workers] == [0] * 4
+    # threads, not forks (JAX may be loaded): each add_entry opens the lock file anew, and flock locks of
+    # separate open() calls exclude each other within one process too
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        list(pool.map(lambda w: _add_many(str(zoo_copy), w, 15), range(4)))
     assert len(zoo.list()) == before + 60  # every read-modify-write of the manifest kept the others' entries
