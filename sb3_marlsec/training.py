@@ -31,9 +31,9 @@ from sb3_marlsec.serialization import atomic_write_bytes
 
 TEAM_ALGOS = ("maddpg", "qmix")
 #: Keys of ``hyperparams/<algo>.yml`` that configure the run rather than the algorithm.
-#: hyperparameters ``--resume`` may change (the optimisers' step size), per team algorithm
-RESUME_CHANGEABLE = {"maddpg": ("learning_rate",), "qmix": ("lr",)}
 RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "env_kwargs")
+#: Hyperparameters ``--resume`` may change (the optimisers' step size), per team algorithm.
+RESUME_CHANGEABLE = {"maddpg": ("learning_rate",), "qmix": ("lr",)}
 RUN_DEFAULTS = {
     "n_timesteps": 1_000_000,
     "eval_freq": 50_000,
