@@ -21,7 +21,9 @@ default:
   n_envs: 8
 simple_spread_v3:
   # tuned on this CPU (session 5): lr 1e-3 and 128x128 reached 1.27 occupied landmarks on validation at 2.65M
-  # steps (seed 0) where lr 1e-2 and 64x64 (the original settings) peaked at 0.83 (2.25M) and drifted down
+  # steps (seed 0) where lr 1e-2 and 64x64 (the original settings) peaked at 0.83 (2.25M) and drifted down.
+  # The zoo's team (session 6, 1.579 on its test episodes) is this run resumed to 4.2M steps, then resumed
+  # with `--hp learning_rate=0.0003` to 4.85M: see zoo/maddpg/simple_spread_v3/README.md for the commands.
   train_freq: 20
   learning_rate: 0.001
   net_arch: [128, 128]
