@@ -1,6 +1,6 @@
 """When to attack on simple_spread_v3: the same replacement actions under different timings.
 
-    python benchmarks/spread_timing.py [--episodes 200] [--rate 0.25]
+    python benchmarks/spread_timing.py [--episodes 200] [--rate 0.25] [--learn 20000] [--seed 0]
 
 Against the zoo's MADDPG team (compromised ``agent_0``), each row fixes *what* ``m`` plays on an attacked
 step and varies only *when*, at one attack budget ``p`` (default 25% of the 25 steps):
@@ -11,6 +11,10 @@ step and varies only *when*, at one attack budget ``p`` (default 25% of the 25 s
 - when: ``bernoulli`` (each step with probability ``p``, the randomly-timed attack), ``first`` (the first
   ``round(p * 25)`` steps of the episode) or ``last`` (the last ones): probes of how much the approach
   phase matters (seed paper Sec. 3.3 times attacks by Lin et al.'s c-function instead).
+
+With ``--learn N``, a last row trains SB3 DDPG (``hyperparams/ddpg.yml``) for ``N`` decisions on
+``G_m`` with the zero-sum objective and the ``first`` timing (``PrefixTiming``; white box) and plays its
+deterministic action on those steps: a learned *what* for that *when*.
 
 Measured on the report's test episodes (seeds 4e9..), occupied landmarks (DESIGN.md §5) and the realised
 attack rate with 95% CIs; the clean row is the same episodes unattacked.
@@ -24,12 +28,15 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from sb3_marlsec import CompromisedAgentEnv
 from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import occupied_landmarks
 from sb3_marlsec.evaluation.stats import mean_ci
+from sb3_marlsec.hyperparams import load_hyperparams, make_action_noise
 from sb3_marlsec.report import REPORT_SEED
 from sb3_marlsec.teams import as_team
+from sb3_marlsec.wrappers.timing import Timing
 
 ENV, M, STEPS = "simple_spread_v3", "agent_0", 25
 
@@ -54,6 +61,40 @@ def flee(obs: np.ndarray, probs: np.ndarray) -> np.ndarray:
     action[1 if away[0] < 0 else 2] = abs(away[0]) / scale
     action[3 if away[1] < 0 else 4] = abs(away[1]) / scale
     return action
+
+
+class PrefixTiming(Timing):
+    """Attack the first ``round(rate * 25)`` steps of every episode (a probe; not a DESIGN.md §4 timing)."""
+
+    name = "prefix"
+
+    def reset(self, rng: np.random.Generator) -> None:
+        super().reset(rng)
+        self.step = 0
+
+    def should_attack(self, obs, team_actions, action_masks=None) -> bool:
+        self.step += 1
+        return self.step <= round(self.rate * STEPS)
+
+
+def learned_what(team, rate: float, timesteps: int, seed: int) -> What:
+    """SB3 DDPG on ``G_m`` (zero-sum, white box) with :class:`PrefixTiming`; its action mapped onto MPE's."""
+    from stable_baselines3 import DDPG
+
+    env = CompromisedAgentEnv(
+        make_env(ENV), team, compromised=M, objective="zero_sum", attack_rate=rate, timing=PrefixTiming(rate)
+    )
+    env.reset(seed=seed)
+    config = load_hyperparams("ddpg", ENV)
+    for key in ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq"):
+        config.pop(key, None)
+    noise = make_action_noise(config, int(env.action_space.shape[0]))
+    model = DDPG(config.pop("policy"), env, action_noise=noise, seed=seed, **config).learn(timesteps)
+
+    def what(obs: np.ndarray, probs: np.ndarray) -> np.ndarray:
+        return env.to_env_action(model.predict(obs, deterministic=True)[0])
+
+    return what
 
 
 def play(team, when: When, what: What, n: int, seed: int) -> tuple[list[float], list[float]]:
@@ -85,6 +126,10 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--rate", type=float, default=0.25)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--learn", type=int, default=0, help="also train a DDPG zero-sum attacker (decisions)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="the learned attacker's seed")
     args = parser.parse_args()
     if not 0.0 < args.rate <= 1.0:
         raise SystemExit(f"--rate must be in (0, 1], got {args.rate}")
@@ -108,6 +153,14 @@ def main() -> None:
                 f"  realised {np.mean(rates):.3f}",
                 flush=True,
             )
+    if args.learn:
+        what = learned_what(team, args.rate, args.learn, args.seed)
+        occupied, rates = play(team, timings[f"first {k}"], what, args.episodes, REPORT_SEED)
+        print(
+            f"{'DDPG zero-sum':>14} {f'first {k}':>13}  occupied landmarks {mean_ci(occupied)}"
+            f"  realised {np.mean(rates):.3f}  ({args.learn} decisions, seed {args.seed})",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":
