@@ -29,6 +29,8 @@ import numpy as np
 import torch
 
 from sb3_marlsec import CompromisedAgentEnv
+from sb3_marlsec.attacks import replacement
+from sb3_marlsec.attacks.learned import RUN_KEYS
 from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import occupied_landmarks
@@ -39,6 +41,7 @@ from sb3_marlsec.teams import as_team
 from sb3_marlsec.wrappers.timing import Timing
 
 ENV, M, STEPS = "simple_spread_v3", "agent_0", 25
+SPACE = make_env(ENV).action_space(M)
 
 #: ``(step, rng) -> attack now?``
 When = Callable[[int, np.random.Generator], bool]
@@ -47,9 +50,8 @@ What = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def least_likely(obs: np.ndarray, probs: np.ndarray) -> np.ndarray:
-    action = np.zeros(5, dtype=np.float32)
-    action[int(np.argmin(probs))] = 1.0
-    return action
+    """The randomly/strategically-timed attacks' replacement (``sb3_marlsec.attacks.replacement``)."""
+    return replacement.least_likely(probs, SPACE)
 
 
 def flee(obs: np.ndarray, probs: np.ndarray) -> np.ndarray:
@@ -86,7 +88,7 @@ def learned_what(team, rate: float, timesteps: int, seed: int) -> What:
     )
     env.reset(seed=seed)
     config = load_hyperparams("ddpg", ENV)
-    for key in ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq"):
+    for key in RUN_KEYS:
         config.pop(key, None)
     noise = make_action_noise(config, int(env.action_space.shape[0]))
     model = DDPG(config.pop("policy"), env, action_noise=noise, seed=seed, **config).learn(timesteps)

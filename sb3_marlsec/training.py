@@ -75,7 +75,7 @@ def _resume_changes(algo: str, saved: Mapping[str, Any], given: Mapping[str, Any
     for key, value in given.items():
         if key not in saved:
             raise ValueError(f"unknown hyperparameter {key!r} for {algo}; valid: {sorted(saved)}")
-        if value == saved[key] or (isinstance(value, (list, tuple)) and list(value) == list(saved[key])):
+        if value == saved[key]:  # both read as YAML: lists compare equal to lists
             continue
         if key not in allowed:
             raise ValueError(
