@@ -68,10 +68,19 @@ def default_attack_out(attack: str, box: str, env_name: str, seed: int) -> Path:
 
 
 def train_command(
-    attack: str, env_name: str, box: str, seed: int, rate: float, team: Any, overrides: Mapping[str, Any]
+    attack: str,
+    env_name: str,
+    box: str,
+    seed: int,
+    rate: float,
+    team: Any,
+    overrides: Mapping[str, Any],
+    algo: str = "DDPG",
 ) -> str:
     """The ``marlsec train`` command line that makes this run (recorded in ``config.yml`` and the cards)."""
     parts = ["marlsec", "train", "--attack", attack, "--box", box, "--env", env_name, "--seed", str(seed)]
+    if algo != "DDPG" and attack in LEARNED_OBJECTIVES:
+        parts += ["--algo", algo]
     if rate != 1.0:
         parts += ["--rate", str(rate)]
     if isinstance(team, str):
@@ -266,7 +275,7 @@ def train_attack(
     out.mkdir(parents=True, exist_ok=True)
     team_ref = team if isinstance(team, str) else instance.team_ref
     resolved = {
-        "command": train_command(attack, env_name, box, seed, rate, team_ref, given_overrides),
+        "command": train_command(attack, env_name, box, seed, rate, team_ref, given_overrides, algo),
         "argv": sys.argv,
         "attack": attack,
         "env": env_name,

@@ -262,3 +262,28 @@ def test_every_offered_learner_has_hyperparameters_and_trains(algo, tmp_path):
     assert result.num_timesteps == 64
     assert yaml.safe_load((tmp_path / "r" / "config.yml").read_text())["algo"] == algo
     assert load_attack(tmp_path / "r" / "attack.npz").algo_class.__name__ == algo
+
+
+def test_learned_timing_run_records_its_command_and_resumes(tmp_path):
+    out = tmp_path / "gated"
+    overrides = {
+        "timing": "learned",
+        "n_steps": 64,
+        "batch_size": 32,
+        "n_epochs": 1,
+        "policy_kwargs": {"net_arch": [16]},
+        "eval_freq": 64,
+        "eval_episodes": 2,
+        "checkpoint_freq": 64,
+    }
+    kwargs = {"team": TEAM, "rate": 0.25, "algo": "PPO", "out": out, "tensorboard": False}
+    train_attack("zero_sum", ENV, timesteps=64, overrides=overrides, **kwargs)
+    config = yaml.safe_load((out / "config.yml").read_text())
+    assert "--algo PPO" in config["command"] and "--rate 0.25" in config["command"]
+    assert config["attack_kwargs"] == {"timing": "learned"}
+    result = train_attack("zero_sum", ENV, timesteps=128, out=out, resume=True, tensorboard=False)
+    assert result.attack.timing.name == "learned" and result.attack.num_timesteps == 128
+    loaded = load_attack(out / "attack.npz")
+    assert (
+        loaded.timing.name == "learned" and loaded.timing.budget == 6 and loaded.algo_class.__name__ == "PPO"
+    )

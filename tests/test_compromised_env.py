@@ -237,7 +237,9 @@ def test_unknown_objective_box_timing():
         gm(box="grey")
     with pytest.raises(ValueError, match=r"objective 'zero_sum' supports boxes \['white'\]"):
         gm(box="black")  # the black box may not read the env's rewards
-    with pytest.raises(ValueError, match=r"unknown timing 'sometimes'; valid: \['bernoulli', 'timed'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown timing 'sometimes'; valid: \['bernoulli', 'learned', 'timed'\]"
+    ):
         gm(timing="sometimes")
 
 

@@ -5,6 +5,9 @@ from conftest import td3_team
 from sb3_marlsec.attacks import LearnedAttack, load_attack, make_attack
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_attack
+from sb3_marlsec.evaluation.team_eval import run_episodes
+from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
+from sb3_marlsec.wrappers.timing import LearnedTiming, make_timing
 
 ENV = "simple_spread_v3"
 TINY = {"learning_starts": 50, "batch_size": 32, "policy_kwargs": {"net_arch": [16]}, "buffer_size": 2000}
@@ -57,3 +60,76 @@ def test_zero_sum_really_hurts_the_team():
     attack.learn(3000)
     clean, attacked = evaluate_attack(ENV, attack.team, attack, rates=[0.0, 1.0], n_episodes=100, seed=77)
     assert attacked.team_reward.high < clean.team_reward.low  # CIs apart: a real, measured drop
+
+
+def test_learned_timing_budget_and_features():
+    timing = LearnedTiming(0.25, horizon=25)
+    timing.reset(np.random.default_rng(0))
+    assert timing.budget == 6
+    offered = []
+    for _ in range(25):
+        offered.append(timing.should_attack({}, {}))
+        if offered[-1]:
+            np.testing.assert_allclose(timing.features()[1], (6 - timing.attacked) / 6)
+            timing.commit(True)
+    assert offered == [True] * 6 + [False] * 19  # the episode's budget, then nothing
+    running = LearnedTiming(0.25, slack=0.0)  # no fixed length: attacked + 1 <= p (t + 1)
+    running.reset(np.random.default_rng(0))
+    pattern = []
+    for _ in range(8):
+        pattern.append(running.should_attack({}, {}))
+        running.commit(pattern[-1])
+    assert pattern == [False, False, False, True] * 2
+    with pytest.raises(ValueError, match="horizon must be"):
+        LearnedTiming(0.5, horizon=0)
+    with pytest.raises(ValueError, match="slack must be"):
+        LearnedTiming(0.5, slack=-1.0)
+    with pytest.raises(ValueError, match=r"unknown timing 'sometimes'; valid: \['bernoulli', 'learned'"):
+        make_timing("sometimes", 0.5)
+
+
+@pytest.mark.parametrize("gate", [1.0, -1.0])
+def test_gm_with_learned_timing_gates_within_the_budget(team, gate):
+    gm = CompromisedAgentEnv(make_env(ENV), team, "agent_0", timing="learned", attack_rate=0.25)
+    base = make_env(ENV)
+    assert gm.action_space.shape == (1 + base.action_space("agent_0").shape[0],)
+    assert gm.observation_space.shape == (base.observation_space("agent_0").shape[0] + 2,)
+    obs, _ = gm.reset(seed=4)
+    assert gm.observation_space.contains(obs)
+    action = np.full(gm.action_space.shape, -1.0, np.float32)
+    action[0] = gate
+    decisions, attacked, steps, done = 0, 0, 0, False
+    while not done:
+        obs, _, term, trunc, info = gm.step(action)
+        decisions, attacked, steps = decisions + 1, attacked + info["attacked"], steps + info["env_steps"]
+        done = term or trunc
+    assert steps == 25
+    if gate > 0:  # attacks until the budget is spent; the rest of the episode plays out inside one step
+        assert (decisions, attacked, info["realised_attack_rate"]) == (6, 6, 0.24)
+    else:  # never attacks: every step is offered, none attacked
+        assert (decisions, attacked, info["realised_attack_rate"]) == (25, 0, 0.0)
+
+
+def test_learned_timing_attack_trains_round_trips_and_keeps_its_budget(team, tmp_path):
+    before = team.parameters()
+    attack = make_attack(
+        "zero_sum",
+        team=team,
+        env_name=ENV,
+        compromised="agent_0",
+        rate=0.25,
+        algo="PPO",
+        timing="learned",
+        hyperparams={"n_steps": 64, "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}},
+    )
+    attack.learn(128)
+    loaded = load_attack(attack.save(tmp_path / "gated.npz"), team=team)
+    assert isinstance(loaded.timing, LearnedTiming) and loaded.timing.budget == 6
+    first, second = (run_episodes(ENV, team, n_episodes=4, seed=9, attack=a) for a in (attack, loaded))
+    assert first.attacked_fraction == second.attacked_fraction
+    assert first.team_reward == second.team_reward
+    assert max(first.attacked_fraction) <= 0.24  # never beyond round(p * 25) of 25 steps
+    with pytest.raises(ValueError, match=r"unknown timing 'often' for a learned attack; valid"):
+        make_attack("zero_sum", team=team, env_name=ENV, compromised="agent_0", timing="often")
+    for key, value in team.parameters().items():
+        np.testing.assert_array_equal(value, before[key])

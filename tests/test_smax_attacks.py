@@ -78,6 +78,35 @@ def test_learned_attacker_trains_on_masked_logits(team):
     assert rows[0].realised_rate.mean == 1.0
 
 
+def test_learned_timing_keeps_a_running_budget_on_battles(team):
+    attack = make_attack(
+        "zero_sum",
+        team=team,
+        env_name=ENV,
+        compromised="ally_0",
+        rate=0.25,
+        timing="learned",
+        hyperparams=TINY_LEARNER,
+    )
+    assert attack.timing.horizon is None and attack.gm.action_space.shape == (1 + 8,)  # gate + 8 logits
+    attack.learn(40)
+    attack.policy.actor.mu[-2].bias.data[0] = 100.0  # the gate always opens: only the budget limits it
+    env = make_env(ENV)
+    obs, infos = env.reset(seed=3)
+    attack.reset(seed=3)
+    attacked, alive = [], 0
+    while env.agents:
+        masks = {a: infos[a]["action_mask"] for a in obs if "action_mask" in infos.get(a, {})}
+        actions = team.act(obs, action_masks=masks)
+        if "ally_0" in obs:
+            actions["ally_0"], hit = attack.act(obs, actions, action_masks=masks)
+            assert masks["ally_0"][actions["ally_0"]]
+            attacked.append(hit)
+            alive += 1
+        obs, _, _, _, infos = env.step(actions)
+    assert sum(attacked) == alive // 4 and attacked[3] and not any(attacked[:3])  # slack 0: p * (t + 1)
+
+
 def test_win_rate_is_the_headline_metric(team):
     result = evaluate_team(ENV, team, n_episodes=2, seed=0)
     assert set(result.metrics) == {"win_rate"} and result.metrics["win_rate"].mean in (0.0, 0.5, 1.0)

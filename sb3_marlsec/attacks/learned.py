@@ -6,7 +6,8 @@ action causes in its teammates' next-step policies; both white box. The attack c
 learner around a :class:`~sb3_marlsec.CompromisedAgentEnv` (STYLE.md §3: imitation's
 ``AdversarialTrainer`` holds its ``gen_algo`` the same way); it subclasses nothing of SB3. DDPG by default
 (as the seed); any SB3 algorithm with a ``Box`` action space can be passed. Learned attackers act at the
-steps chosen by Bernoulli(``p``) (DESIGN.md §4), and are trained at the rate they are built with.
+steps chosen by Bernoulli(``p``) (DESIGN.md §4), and are trained at the rate they are built with;
+``timing="learned"`` lets the policy choose its steps within the budget (an extension beyond §4).
 """
 
 from __future__ import annotations
@@ -38,10 +39,10 @@ from sb3_marlsec.hyperparams import hyperparams_dir, load_hyperparams, make_acti
 from sb3_marlsec.serialization import save_artifact
 from sb3_marlsec.teams.base import Team
 from sb3_marlsec.teams.sb3 import _frozen_copy, _policy_from_spec, _policy_spec, _predict
-from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
+from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, MaskDict, ObsDict
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 from sb3_marlsec.wrappers.objectives import OBJECTIVES, Objective
-from sb3_marlsec.wrappers.timing import StrategicTiming, make_timing
+from sb3_marlsec.wrappers.timing import LearnedTiming, StrategicTiming, Timing, make_timing
 
 #: SB3 algorithms by name (``algo="..."``); a class may be passed instead.
 ALGOS: dict[str, type[BaseAlgorithm]] = {"DDPG": DDPG, "TD3": TD3, "SAC": SAC, "PPO": PPO}
@@ -50,7 +51,9 @@ LEARNED_OBJECTIVES = {"counterfactual": "counterfactual", "zero_sum": "zero_sum"
 #: Keys of ``hyperparams/<algo>.yml`` that configure a ``marlsec train`` run, not the SB3 learner.
 RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq")
 #: Keys of ``hyperparams/<algo>.yml`` / ``--hp`` that configure the attack around its learner.
-ATTACK_KEYS = ("timing", "calibration_episodes", "table_episodes", "anchor_episodes")
+ATTACK_KEYS = ("timing", "calibration_episodes", "table_episodes", "anchor_episodes", "budget_slack")
+#: Timings a learned attacker can use (``"learned"``: its own gate under a budget, beyond DESIGN.md §4).
+LEARNED_TIMINGS = ("bernoulli", "timed", "learned")
 
 
 class LearnedAttack(Attack):
@@ -60,11 +63,16 @@ class LearnedAttack(Attack):
     :param algo: an SB3 algorithm name of :data:`ALGOS` or class (default DDPG).
     :param hyperparams: overrides of ``hyperparams/<algo>.yml`` (SB3 arguments, noise_type, noise_std).
     :param seed: seed of the learner and of ``G_m``'s episodes during training.
-    :param timing: ``"bernoulli"`` (default, DESIGN.md §4) or ``"timed"``: attack where
+    :param timing: ``"bernoulli"`` (default, DESIGN.md §4); ``"timed"``: attack where
         ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s)`` exceeds the calibrated threshold, in training and
-        after (:mod:`~sb3_marlsec.attacks.calibration`; the rate table is measured with the trained policy).
+        after (:mod:`~sb3_marlsec.attacks.calibration`; the rate table is measured with the trained policy);
+        or ``"learned"`` (an extension beyond DESIGN.md §4): the policy also outputs a gate and attacks
+        where it is positive, within a budget of ``round(p * max_cycles)`` steps per episode (or a running
+        budget, see :class:`~sb3_marlsec.wrappers.timing.LearnedTiming`). A ``"learned"`` attacker is
+        trained at the rate it will attack at.
     :param calibration_episodes: clean episodes of a ``"timed"`` calibration.
     :param table_episodes: attacked episodes per threshold of a ``"timed"`` rate table.
+    :param budget_slack: ``"learned"`` timing without a fixed episode length: the running budget's slack.
     """
 
     kind = "learned"
@@ -88,16 +96,21 @@ class LearnedAttack(Attack):
         table_episodes: int = DEFAULT_TABLE_EPISODES,
         anchor_episodes: int = ANCHOR_EPISODES,
         surrogate: Any = None,
+        budget_slack: float = 0.0,
     ) -> None:
         if objective not in LEARNED_OBJECTIVES:
             raise ValueError(f"unknown learned attack {objective!r}; valid: {sorted(LEARNED_OBJECTIVES)}")
+        if timing not in LEARNED_TIMINGS:
+            raise ValueError(
+                f"unknown timing {timing!r} for a learned attack; valid: {list(LEARNED_TIMINGS)}"
+            )
         if isinstance(algo, str) and algo not in ALGOS:
             raise ValueError(f"unknown SB3 algorithm {algo!r}; valid: {sorted(ALGOS)} or an SB3 class")
         super().__init__(
             team=team,
             env_name=env_name,
             compromised=compromised,
-            timing=make_timing(timing, rate),
+            timing=_timing(timing, rate, budget_slack),
             box=box,
             env_kwargs=env_kwargs,
             team_ref=team_ref,
@@ -109,13 +122,18 @@ class LearnedAttack(Attack):
         self.seed = int(seed)
         self.calibration_episodes, self.table_episodes = int(calibration_episodes), int(table_episodes)
         self.anchor_episodes = int(anchor_episodes)
+        self.budget_slack = float(budget_slack)
+        env = make_env(env_name, **self.env_kwargs)
+        self.timing.bind_env(env)
         self.gm = CompromisedAgentEnv(
-            make_env(env_name, **self.env_kwargs),
+            env,
             team,
             compromised,
             objective=self._objective(),
             box=box,
             attack_rate=rate,
+            # a learned timing changes G_m's spaces: G_m has its own instance from the start
+            timing=_timing(timing, rate, budget_slack) if self.timing.gated else "bernoulli",
         )
         self.policy: BasePolicy | None = None
         #: the SB3 learner while training (not saved with the attack; ``marlsec train`` checkpoints it).
@@ -213,6 +231,30 @@ class LearnedAttack(Attack):
             raise RuntimeError(f"the {self.objective} attacker has no learner: call learn() first")
         self.policy = _frozen_copy(self.learner)
 
+    def act(
+        self, obs: ObsDict, team_actions: ActionDict | None = None, action_masks: MaskDict | None = None
+    ) -> tuple[Action, bool]:
+        """As :meth:`Attack.act`; with a learned timing the policy's gate decides at the offered steps."""
+        if not self.timing.gated:
+            return super().act(obs, team_actions, action_masks)
+        if self.policy is None:
+            raise RuntimeError(f"the {self.objective} attacker is not trained: call learn() first")
+        m = self.compromised
+        if team_actions is None:
+            team_actions = (
+                self.team.act(obs, action_masks=action_masks) if action_masks else self.team.act(obs)
+            )
+        if not self.timing.should_attack(obs, team_actions, action_masks):
+            return team_actions[m], False
+        view = np.concatenate([np.asarray(obs[m], dtype=np.float32).reshape(-1), self.timing.features()])
+        action = _predict(self.policy, view[None], deterministic=True)[0]
+        attacked = bool(action[0] > 0.0)
+        self.timing.commit(attacked)
+        if not attacked:
+            return team_actions[m], False
+        mask = None if not action_masks else action_masks.get(m)
+        return self.gm.to_env_action(action, mask), True
+
     def _attack_action(self, obs: ObsDict, mask: np.ndarray | None = None) -> Action:
         if self.policy is None:
             raise RuntimeError(f"the {self.objective} attacker is not trained: call learn() first")
@@ -235,6 +277,7 @@ class LearnedAttack(Attack):
             "calibration_episodes": self.calibration_episodes,
             "table_episodes": self.table_episodes,
             "anchor_episodes": self.anchor_episodes,
+            "budget_slack": self.budget_slack,
         }
         meta["surrogate"], arrays = self._surrogate_arrays()
         arrays.update({k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()})
@@ -255,6 +298,7 @@ class LearnedAttack(Attack):
             calibration_episodes=meta.get("calibration_episodes", DEFAULT_CALIBRATION_EPISODES),
             table_episodes=meta.get("table_episodes", DEFAULT_TABLE_EPISODES),
             anchor_episodes=meta.get("anchor_episodes", 0),
+            budget_slack=meta.get("budget_slack", 0.0),
         )
         restore_timing(attack.timing, arrays, prefix="timing/")
         policy = _policy_from_spec(meta["policy"])
@@ -263,3 +307,8 @@ class LearnedAttack(Attack):
         attack.policy = _frozen_copy(policy)
         attack.num_timesteps = int(meta["num_timesteps"])
         return attack
+
+
+def _timing(name: str, rate: float, slack: float) -> Timing:
+    """A learned attacker's timing by name (``"learned"`` with its running budget's ``slack``)."""
+    return LearnedTiming(rate, slack=slack) if name == "learned" else make_timing(name, rate)

@@ -14,6 +14,9 @@ an action that had no effect. At ``p = 0`` there is nothing to control: every st
 Action space: a ``Box(-1, 1)``. For ``Box`` agents (MPE's ``Box(0, 1, (5,))`` movement vector) it is
 mapped affinely onto the agent's box; for ``Discrete(n)`` agents it is a vector of ``n`` logits whose
 argmax (among the actions allowed by ``infos[m]["action_mask"]``, if the env gives one) is played.
+With ``timing="learned"`` (:class:`~sb3_marlsec.wrappers.timing.LearnedTiming`, an extension beyond
+DESIGN.md §4) every step the budget allows is shown, the action has a gate in front (``m`` is attacked
+where it is positive) and the observation ends with the timing's two budget features.
 """
 
 from __future__ import annotations
@@ -99,6 +102,7 @@ class CompromisedAgentEnv(gym.Env):
         if box not in self.objective.boxes:
             raise ValueError(f"objective {self.objective.name!r} supports boxes {list(self.objective.boxes)}")
         self.timing = make_timing(timing, attack_rate)
+        self.timing.bind_env(env)
         self.objective.bind(self)
         self._counterfactual = self.objective.needs_counterfactual
         if self._counterfactual and box == "white":  # the white box clones the true state
@@ -108,6 +112,10 @@ class CompromisedAgentEnv(gym.Env):
         self._agent_space = env.action_space(compromised)
         self.action_space = _attacker_space(self._agent_space, compromised)
         self.observation_space = env.observation_space(compromised)
+        self._gated = self.timing.gated
+        if self._gated:  # learned timing: a gate before the action, the budget after the observation
+            self.action_space = _gated_space(self.action_space)
+            self.observation_space = _with_features(self.observation_space, compromised, self.timing)
         if isinstance(self._agent_space, spaces.Box):
             self._low = self._agent_space.low.astype(np.float64)
             self._half_width = (self._agent_space.high.astype(np.float64) - self._low) / 2.0
@@ -153,7 +161,7 @@ class CompromisedAgentEnv(gym.Env):
             env_seed = team_seed = None  # later episodes continue the streams
             while True:
                 if self._decision_step():
-                    return self._obs[self.compromised], {"skipped_steps": skipped}
+                    return self._view(self._obs[self.compromised]), {"skipped_steps": skipped}
                 done = self._advance(None)[0]
                 skipped += 1
                 if done:
@@ -169,6 +177,9 @@ class CompromisedAgentEnv(gym.Env):
         mask = self._infos.get(self.compromised, {}).get("action_mask")
         env_action = self.to_env_action(action, mask)
         attacked = self._attack_now
+        if self._gated and attacked:  # the attacker's gate decides at the steps the budget offers
+            attacked = bool(np.asarray(action, dtype=np.float64).reshape(-1)[0] > 0.0)
+            self.timing.commit(attacked)
         reward = team_reward = cost = 0.0
         has_cost = False
         rewards = dict.fromkeys(self.env.possible_agents, 0.0)
@@ -203,6 +214,7 @@ class CompromisedAgentEnv(gym.Env):
             # of the steps ``m`` was alive for (all of them in MPE)
             info["realised_attack_rate"] = self._episode_attacked / max(self._episode_m_steps, 1)
             self._obs = None
+        m_obs = self._view(m_obs)
         return m_obs, reward, bool(done and terminated), bool(done and not terminated), info
 
     def render(self) -> Any:
@@ -280,12 +292,22 @@ class CompromisedAgentEnv(gym.Env):
         """The team's actions, given the env's action masks where it has them."""
         return self.team.act(obs, **mask_kwargs(infos))
 
+    def _view(self, m_obs: np.ndarray) -> np.ndarray:
+        """What the attacker observes: ``m``'s observation, with a learned timing's budget features."""
+        if not self._gated:
+            return m_obs
+        features = self.timing.features()
+        return np.concatenate([np.asarray(m_obs, dtype=np.float32).reshape(-1), features])
+
     def to_env_action(self, action: np.ndarray, mask: np.ndarray | None = None) -> Action:
         """Map an attacker action (``Box(-1, 1)``) to the compromised agent's env action (see the module
-        docstring); ``mask`` marks the allowed actions of a ``Discrete`` agent."""
+        docstring); ``mask`` marks the allowed actions of a ``Discrete`` agent. With a learned timing the
+        first entry is the gate and is skipped here."""
         action = np.asarray(action, dtype=np.float64)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action has shape {action.shape}, expected {self.action_space.shape}")
+        if self._gated:
+            action = action[1:]
         space = self._agent_space
         if isinstance(space, spaces.Box):
             clipped = np.clip(action, -1.0, 1.0)
@@ -304,6 +326,24 @@ def _attacker_space(space: spaces.Space, agent: AgentID) -> spaces.Box:
     if isinstance(space, spaces.Discrete):
         return spaces.Box(-1.0, 1.0, shape=(int(space.n),), dtype=np.float32)
     raise ValueError(f"agent {agent!r} has action space {space}; supported: Box, Discrete")
+
+
+def _gated_space(space: spaces.Box) -> spaces.Box:
+    """The attacker's space with a learned timing's gate in front (attack where it is positive)."""
+    return spaces.Box(-1.0, 1.0, shape=(1 + int(np.prod(space.shape)),), dtype=np.float32)
+
+
+def _with_features(space: spaces.Space, agent: AgentID, timing: Timing) -> spaces.Box:
+    """``m``'s observation space with a learned timing's features appended."""
+    if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+        raise ValueError(
+            f"timing {timing.name!r} appends its budget to a flat Box observation; "
+            f"agent {agent!r} has {space}"
+        )
+    n = int(getattr(timing, "n_features", 0))
+    low = np.concatenate([space.low.astype(np.float32), np.full(n, -np.inf, np.float32)])
+    high = np.concatenate([space.high.astype(np.float32), np.full(n, np.inf, np.float32)])
+    return spaces.Box(low, high, dtype=np.float32)
 
 
 def _check_team_fits(team: Team, env: ParallelEnv) -> None:

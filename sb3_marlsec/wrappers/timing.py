@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -39,6 +39,8 @@ class Timing(ABC):
     """
 
     name: ClassVar[str] = ""
+    #: True if the attacker itself decides, at the steps offered, whether to attack (:class:`LearnedTiming`).
+    gated: ClassVar[bool] = False
 
     def __init__(self, rate: float = 1.0) -> None:
         self.rate = rate
@@ -55,6 +57,9 @@ class Timing(ABC):
 
     def bind(self, team: Team, compromised: AgentID) -> None:  # noqa: B027 - optional hook
         """Called once by whoever uses this timing (``G_m`` or an attack) with the victims and ``m``."""
+
+    def bind_env(self, env: Any) -> None:  # noqa: B027 - optional hook
+        """Called once with the PettingZoo env the timing runs on (before any episode)."""
 
     def reset(self, rng: np.random.Generator) -> None:
         """Called at every episode start with the env's timing generator."""
@@ -236,10 +241,94 @@ def _isotonic_decreasing(values: np.ndarray) -> np.ndarray:
     return np.concatenate([np.full(int(w), m) for m, w in blocks])
 
 
+class LearnedTiming(Timing):
+    """A learned *when* under an attack budget: the attacker itself gates each step it is offered.
+
+    An extension beyond DESIGN.md §4's two timings (Bernoulli and Lin et al.'s c-threshold), for learned
+    attackers only (``timing="learned"``): their policy outputs a gate before its action, and ``m`` is
+    attacked where the gate is positive *and* the budget allows. The budget bounds the realised rate by ``p``:
+
+    - fixed-length episodes (MPE: ``max_cycles`` steps, read from the env by :meth:`bind_env`, or
+      ``horizon=``): at most ``round(p * horizon)`` attacked steps per episode, anywhere in it;
+    - otherwise (SMAX battles end when a side is dead): a running budget, an attack at ``m``'s ``t``-th step
+      (from 0) only if ``attacked + 1 <= p * (t + 1) + slack`` (``slack`` 0 by default: the realised rate
+      never exceeds ``p``; a slack lets early steps be attacked at the cost of up to ``slack / T`` more).
+
+    The attacker sees two features after ``m``'s observation (:meth:`features`): the step ``t / horizon``
+    (``t / 100`` without a horizon) and the budget left (a fraction of the episode's budget, or with a
+    running budget whether the next step may be attacked).
+
+    :param rate: the nominal attack rate ``p``.
+    :param horizon: the episode length, if episodes have a fixed one.
+    :param slack: the running budget's slack (attacks beyond ``p * t``), without a horizon.
+    """
+
+    name = "learned"
+    gated = True
+    #: number of features :meth:`features` appends to ``m``'s observation.
+    n_features = 2
+
+    def __init__(self, rate: float = 1.0, horizon: int | None = None, slack: float = 0.0) -> None:
+        super().__init__(rate)
+        if horizon is not None and (isinstance(horizon, bool) or int(horizon) < 1):
+            raise ValueError(f"horizon must be a positive number of steps or None, got {horizon!r}")
+        if not math.isfinite(float(slack)) or float(slack) < 0:
+            raise ValueError(f"slack must be a finite number >= 0, got {slack!r}")
+        self.horizon = None if horizon is None else int(horizon)
+        self.slack = float(slack)
+        self.steps = self.attacked = 0
+
+    def bind_env(self, env: Any) -> None:
+        if self.horizon is None:
+            cycles = getattr(getattr(env, "unwrapped", env), "max_cycles", None)
+            self.horizon = int(cycles) if cycles else None
+
+    def reset(self, rng: np.random.Generator) -> None:
+        super().reset(rng)
+        self.steps = self.attacked = 0
+
+    @property
+    def budget(self) -> int | None:
+        """Attacks allowed per episode (fixed-length episodes), else None."""
+        return None if self.horizon is None else round(self._rate * self.horizon)
+
+    def allowed(self) -> bool:
+        """Whether an attack at ``m``'s next step stays within the budget."""
+        if self.horizon is not None:
+            return self.attacked < self.budget
+        return self.attacked + 1 <= self._rate * (self.steps + 1) + self.slack
+
+    def should_attack(
+        self, obs: ObsDict, team_actions: ActionDict, action_masks: MaskDict | None = None
+    ) -> bool:
+        """Whether this step (one of ``m``'s) is offered to the attacker's gate; it is counted either way."""
+        offered = self._rate > 0.0 and self.allowed()
+        self.steps += 1
+        return offered
+
+    def commit(self, attacked: bool) -> None:
+        """Record the gate's decision at an offered step."""
+        self.attacked += bool(attacked)
+
+    def features(self) -> np.ndarray:
+        """``[t / horizon, budget left]`` for the step just offered (see the class docstring)."""
+        t = self.steps - 1
+        if self.horizon is not None:
+            budget = self.budget or 0
+            left = (budget - self.attacked) / budget if budget else 0.0
+            return np.array([t / self.horizon, left], dtype=np.float32)
+        return np.array([t / 100.0, float(self.allowed())], dtype=np.float32)
+
+    def params(self) -> dict[str, Any]:
+        """What a saved attack keeps to rebuild this timing."""
+        return {"horizon": self.horizon, "slack": self.slack}
+
+
 #: name -> timing class, for ``timing="..."``.
 TIMINGS: dict[str, type[Timing]] = {
     BernoulliTiming.name: BernoulliTiming,
     StrategicTiming.name: StrategicTiming,
+    LearnedTiming.name: LearnedTiming,
 }
 
 
