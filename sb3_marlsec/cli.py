@@ -355,7 +355,7 @@ def _report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from sb3_marlsec.attacks import ATTACK_NAMES
-    from sb3_marlsec.report import resolve_attack, sweep, write_report
+    from sb3_marlsec.report import learned_timing_variants, resolve_attack, sweep, write_report
 
     _threads("report", args.threads)
     if args.results:
@@ -378,6 +378,7 @@ def _report(args: argparse.Namespace) -> int:
                         attacks[name] = resolve_attack(name, env_name, box=box)
                     except (ValueError, FileNotFoundError) as err:
                         missing[name] = str(err).splitlines()[0]
+                attacks.update(learned_timing_variants(env_name, box))
                 if not attacks:
                     print(f"marlsec report: no {box}-box attacker for {env_name}; skipped", file=sys.stderr)
                     continue

@@ -107,6 +107,19 @@ def resolve_attack(
     return attack
 
 
+def learned_timing_variants(env_name: str, box: str) -> dict[str, Attack]:
+    """The zoo's learned-timing attackers for ``env_name`` in ``box`` (``timing="learned"``, beyond DESIGN.md
+    §4), keyed ``"<attack> (learned timing)"``: their own rows in the report, next to the four attacks."""
+    from sb3_marlsec import zoo
+
+    ids = {e.id for e in zoo.list()}
+    return {
+        f"{name} (learned timing)": zoo.load_attack(name, env_name, box=box, timing="learned")
+        for name in LEARNED_OBJECTIVES
+        if zoo.attack_id(name, env_name, box, "learned") in ids
+    }
+
+
 def sweep(
     env_name: str,
     attacks: Mapping[str, Attack],

@@ -37,7 +37,8 @@ class ZooError(LookupError):
 class ZooEntry:
     """One zoo artefact.
 
-    :param id: ``"<algo>/<env>"`` for teams, ``"<attack>-<box>/<env>"`` for attacks.
+    :param id: ``"<algo>/<env>"`` for teams, ``"<attack>-<box>/<env>"`` for attacks
+        (``"<attack>-<box>-learned/<env>"`` for a learned attacker with ``timing="learned"``).
     :param kind: ``"team"`` or ``"attack"``.
     :param algo: the team's algorithm, or the attack's name.
     :param env: the environment name.
@@ -126,19 +127,36 @@ def load_team(algo: str, env: str, *, root: str | os.PathLike[str] | None = None
     return load_team_id(f"{algo}/{env}", root=root)
 
 
+#: Zoo attacker variants by timing: None is each attack's own (DESIGN.md §4), "learned" the budgeted gate.
+ATTACK_TIMINGS: tuple[str | None, ...] = (None, "learned")
+
+
+def attack_id(attack: str, env: str, box: str, timing: str | None = None) -> str:
+    """The zoo id of an attacker: ``"<attack>-<box>/<env>"``, or ``"<attack>-<box>-learned/<env>"``.
+
+    :raises ValueError: for a timing not in :data:`ATTACK_TIMINGS`.
+    """
+    if timing not in ATTACK_TIMINGS:
+        raise ValueError(f"unknown zoo attacker timing {timing!r}; valid: {builtins.list(ATTACK_TIMINGS)}")
+    return f"{attack}-{box}{'' if timing is None else '-' + timing}/{env}"
+
+
 def load_attack(
     attack: str,
     env: str,
     *,
     box: str = "white",
+    timing: str | None = None,
     team: Any = None,
     root: str | os.PathLike[str] | None = None,
 ) -> Any:
     """Load the zoo's ``attack`` attacker for ``env`` in ``box``, sha256-checked, never unpickled.
 
+    :param timing: None for the attack as DESIGN.md §4 defines it; ``"learned"`` for the variant that
+        chooses its own steps within the attack budget (where the zoo has one).
     :param team: the victims; default: the zoo team the attacker was trained against.
     """
-    entry = get_entry(f"{attack}-{box}/{env}", kind="attack", root=root)
+    entry = get_entry(attack_id(attack, env, box, timing), kind="attack", root=root)
     path = verified_path(entry)
     from sb3_marlsec.attacks import load_attack as load_attack_file  # attacks build on the zoo, not back
 
@@ -153,11 +171,13 @@ def add_entry(
     file: str | os.PathLike[str],
     card: str | os.PathLike[str],
     box: str | None = None,
+    timing: str | None = None,
     root: str | os.PathLike[str] | None = None,
 ) -> ZooEntry:
     """Add (or replace) an entry in the manifest, hashing its file; the manifest is written atomically.
 
-    ``file`` and ``card`` must lie inside the zoo folder.
+    ``file`` and ``card`` must lie inside the zoo folder; ``timing`` names an attacker variant (see
+    :func:`attack_id`).
     """
     if kind not in ENTRY_KINDS:
         raise ValueError(f"unknown zoo entry kind {kind!r}; valid: {builtins.list(ENTRY_KINDS)}")
@@ -171,7 +191,7 @@ def add_entry(
             raise ValueError(f"{name} {str(path)!r} is outside the zoo folder {str(root)!r}") from err
         if not path.is_file():
             raise FileNotFoundError(f"{name} {str(path)!r} does not exist")
-    entry_id = f"{algo}/{env}" if kind == "team" else f"{algo}-{box}/{env}"
+    entry_id = f"{algo}/{env}" if kind == "team" else attack_id(algo, env, str(box), timing)
     entry = ZooEntry(
         id=entry_id,
         kind=kind,

@@ -4,6 +4,9 @@
 
     python scripts/zoo_add_attack.py --attack zero_sum --env simple_spread_v3 --seeds 0,1,2,3,4
 
+    python scripts/zoo_add_attack.py --attack zero_sum --env simple_spread_v3 --timing learned --algo PPO \
+        --rate 0.25 --timesteps 300000 --hp gamma=0.99       # the learned-timing variant (beyond DESIGN §4)
+
 Learned attacks (``zero_sum``, ``counterfactual``) are trained with ``marlsec train`` once per seed (run
 folders ``runs/attacks/<attack>-<box>/<env>/seed<s>``; a finished run is reused, an interrupted one resumed);
 each seed's ``best_attack.npz`` (lowest validation team reward, validation seeds 1e9..) is measured at every
@@ -34,6 +37,7 @@ from sb3_marlsec.envs import SMAX_ENV_NAMES
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.report import REPORT_SEED, SEED_TABLE2
+from sb3_marlsec.training import parse_overrides
 
 RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: Said in every SMAX card (issue: SMAX numbers are not SMAC numbers).
@@ -43,8 +47,14 @@ SMAX_NOTE = (
 )
 
 
-def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
+def run_folder(args: argparse.Namespace, seed: int) -> Path:
+    """``runs/attacks/<attack>-<box>/<env>/seed<s>``; ``<env>.learned-timing`` for the learned-timing variant."""
     out = default_attack_out(args.attack, args.box, args.env, seed)
+    return out if args.timing is None else out.parent.with_name(f"{args.env}.{args.timing}-timing") / out.name
+
+
+def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
+    out = run_folder(args, seed)
     config = out / "config.yml"
     done = False
     if config.exists() and (out / "attack.npz").exists():
@@ -66,6 +76,8 @@ def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
         resume=config.exists(),
         box=args.box,
         surrogate=args.surrogate,
+        algo=args.algo,
+        overrides=args.overrides,
     )
     return out, result.wall_time if result.wall_time else time.perf_counter() - start
 
@@ -87,7 +99,20 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--box", choices=("white", "black"), default="white")
     parser.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
+    parser.add_argument("--algo", default="DDPG", help="SB3 learner of learned attacks (DDPG, TD3, SAC, PPO)")
+    parser.add_argument(
+        "--timing",
+        choices=("learned",),
+        default=None,
+        help="the learned-timing variant (timing=learned; zoo id <attack>-<box>-learned/<env>)",
+    )
+    parser.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
     args = parser.parse_args()
+    args.overrides = parse_overrides(args.hp)
+    if args.timing is not None:
+        if args.attack not in LEARNED_OBJECTIVES:
+            parser.error(f"--timing {args.timing} needs a learned attack ({', '.join(LEARNED_OBJECTIVES)})")
+        args.overrides["timing"] = args.timing
     torch.set_num_threads(args.threads)
     args.team = default_team(args.env)  # the zoo's trained victim (QMIX on smax_3m, MADDPG on MPE)
     metric, higher_better = HEADLINE[args.env]
@@ -112,7 +137,7 @@ def main() -> None:
     train_rate_index = RATES.index(args.rate) if args.rate in RATES else len(RATES) - 1
     order = sorted(per_seed, key=lambda s: s["rows"][train_rate_index].team_reward.mean)
     chosen = order[len(order) // 2]
-    folder = zoo.zoo_root() / "attacks" / f"{args.attack}-{args.box}" / args.env
+    folder = zoo.zoo_root() / "attacks" / zoo.attack_id(args.attack, args.env, args.box, args.timing)
     folder.mkdir(parents=True, exist_ok=True)
     target = folder / "attack.npz"
     shutil.copyfile(chosen["out"] / ("best_attack.npz" if learned else "attack.npz"), target)
@@ -171,9 +196,16 @@ def main() -> None:
     )
     hp = yaml.safe_dump(config["hyperparams"], sort_keys=False).strip().replace("\n", "\n    ") or "{}"
     run_cfg = yaml.safe_dump(config["run"], sort_keys=False).strip().replace("\n", "\n    ")
+    timing_note = (
+        ', timing="learned")` (an extension beyond DESIGN.md §4: the policy outputs a gate before its action '
+        "and attacks where it is positive, within a budget of round(p * 25) attacked steps per MPE episode, "
+        "or `attacked + 1 <= p * (t + 1)` on SMAX; the realised rate never exceeds p)"
+        if args.timing == "learned"
+        else ")`"
+    )
     what = (
-        f'SB3 DDPG on `CompromisedAgentEnv(..., objective="{args.attack}", box="{args.box}")` at attack rate '
-        f"{config['rate']}; "
+        f'SB3 {config.get("algo", "DDPG")} on `CompromisedAgentEnv(..., objective="{args.attack}", '
+        f'box="{args.box}"{timing_note} at attack rate {config["rate"]}; '
         + (
             f"the run's best checkpoint ({best['timesteps']:,} of {config['run']['n_timesteps']:,} "
             f"decisions) by validation team reward ({best['episodes']} episodes, seeds 1000000000..)"
@@ -233,10 +265,11 @@ reconnaissance episodes** (seeds {r["recon_seed"]}..; observations and joint act
   actions {corr.get("random_m", {}).get("pearson", float("nan")):.3f}
 """
     smax_note = f"\n\n{SMAX_NOTE}" if args.env in SMAX_ENV_NAMES else ""
-    hp_source = "(hyperparameters: `hyperparams/ddpg.yml` at this commit), " if learned else ""
+    algo_yml = str(config.get("algo", "DDPG")).lower()
+    hp_source = f"(hyperparameters: `hyperparams/{algo_yml}.yml` at this commit), " if learned else ""
     card = folder / "README.md"
     card.write_text(
-        f"""# {args.attack}-{args.box}/{args.env}: {args.box}-box {args.attack} attacker
+        f"""# {zoo.attack_id(args.attack, args.env, args.box, args.timing)}: {args.box}-box {args.attack} attacker{" (learned timing)" if args.timing else ""}
 
 Against the zoo team `{args.team}` (frozen), compromised agent `{attack.compromised}`. {what}.{smax_note}
 
@@ -258,7 +291,15 @@ Against the zoo team `{args.team}` (frozen), compromised agent `{attack.compromi
 {chr(10).join(goal_lines)}
 {recon}{across}"""
     )
-    entry = zoo.add_entry(kind="attack", algo=args.attack, env=args.env, box=args.box, file=target, card=card)
+    entry = zoo.add_entry(
+        kind="attack",
+        algo=args.attack,
+        env=args.env,
+        box=args.box,
+        timing=args.timing,
+        file=target,
+        card=card,
+    )
     print(f"{entry.id}: seed {chosen['seed']}, {target.stat().st_size} bytes")
 
 

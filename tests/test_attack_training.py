@@ -287,3 +287,44 @@ def test_learned_timing_run_records_its_command_and_resumes(tmp_path):
     assert (
         loaded.timing.name == "learned" and loaded.timing.budget == 6 and loaded.algo_class.__name__ == "PPO"
     )
+
+
+def test_report_gives_the_learned_timing_variant_its_own_row(attack_zoo, capsys):
+    run = attack_zoo / "runs" / "gated"
+    overrides = {"timing": "learned", "n_steps": 64, "batch_size": 32, "n_epochs": 1, "eval_freq": 64}
+    overrides |= {"eval_episodes": 2, "checkpoint_freq": 64, "policy_kwargs": {"net_arch": [16]}}
+    train_attack(
+        "zero_sum", ENV, team=TEAM, rate=0.25, algo="PPO", timesteps=64, out=run, overrides=overrides
+    )
+    root = zoo.zoo_root()
+    folder = root / "attacks" / zoo.attack_id("zero_sum", ENV, "white", "learned")
+    folder.mkdir(parents=True)
+    shutil.copyfile(run / "attack.npz", folder / "attack.npz")
+    (folder / "README.md").write_text("tiny test attacker\n")
+    entry = zoo.add_entry(
+        kind="attack",
+        algo="zero_sum",
+        env=ENV,
+        box="white",
+        timing="learned",
+        file=folder / "attack.npz",
+        card=folder / "README.md",
+    )
+    assert entry.id == "zero_sum-white-learned/simple_spread_v3"
+    out = attack_zoo / "report"
+    args = [
+        "report",
+        "--envs",
+        ENV,
+        "--box",
+        "white",
+        "--episodes",
+        "2",
+        "--rates",
+        "0,0.25",
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0, capsys.readouterr().err
+    md = (out / "report.md").read_text()
+    assert "| zero_sum |" in md and "| zero_sum (learned timing) |" in md

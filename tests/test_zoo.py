@@ -58,6 +58,10 @@ def test_unknown_entries_list_the_known():
         zoo.load_team("maddpg", "simple_tag_v3")
     with pytest.raises(zoo.ZooError, match=r"unknown zoo attack 'timed-white/simple_tag_v3'; known: \[.*"):
         zoo.load_attack("timed", "simple_tag_v3", box="white")
+    with pytest.raises(zoo.ZooError, match=r"unknown zoo attack 'zero_sum-white-learned/simple_tag_v3'"):
+        zoo.load_attack("zero_sum", "simple_tag_v3", timing="learned")
+    with pytest.raises(ValueError, match=r"unknown zoo attacker timing 'prefix'; valid: \[None, 'learned'\]"):
+        zoo.load_attack("zero_sum", "simple_spread_v3", timing="prefix")
 
 
 def test_add_entry_round_trip(zoo_copy):
@@ -103,6 +107,21 @@ def test_zoo_attackers_load_frozen_and_act(env):
         attack.rate = 1.0
         action, attacked = attack.act(obs)
         assert attacked and attack.action_space.contains(np.asarray(action, dtype=np.float32))
+    for box in ("white", "black"):  # the learned-timing variants: they choose their steps within the budget
+        if zoo.attack_id("zero_sum", env, box, "learned") not in {e.id for e in zoo.list()}:
+            continue
+        attack = zoo.load_attack("zero_sum", env, box=box, timing="learned")
+        assert attack.timing.name == "learned" and attack.rate == 0.25
+        episode = make_env(env)
+        obs, _ = episode.reset(seed=0)
+        attack.reset(seed=0)
+        hits = 0
+        while episode.agents:
+            actions = team.act(obs)
+            actions["agent_0"], attacked = attack.act(obs, actions)
+            hits += attacked
+            obs, *_ = episode.step(actions)
+        assert hits <= attack.timing.budget == 6
     after = zoo.load_team("maddpg", env).parameters()
     assert all(np.array_equal(before[k], after[k]) for k in before)
 
