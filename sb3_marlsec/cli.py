@@ -119,6 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
     p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
+    p.add_argument(
+        "--timing", choices=("learned",), help="the zoo's learned-timing variant of a learned attack"
+    )
 
     p = sub.add_parser("report", help="write the Table-2-style markdown and plot")
     p.add_argument(
@@ -143,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=4_000_000_000, help="the episode's seed")
     p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
     p.add_argument("--gif", metavar="F", help="write the episode as an animated GIF")
+    p.add_argument(
+        "--timing", choices=("learned",), help="the zoo's learned-timing variant of a learned attack"
+    )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
 
     p = sub.add_parser("zoo", help="the pretrained zoo")
@@ -300,8 +306,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     _threads("evaluate", args.threads)
     names = list(ATTACK_NAMES) if args.attack == "all" else [args.attack]
-    if args.source and len(names) > 1:
-        raise UsageError("evaluate: --from needs one --attack, not all")
+    if (args.source or args.timing) and len(names) > 1:
+        raise UsageError("evaluate: --from and --timing need one --attack, not all")
     if args.episodes < 1:
         raise UsageError(f"evaluate: --episodes must be >= 1, got {args.episodes}")
     metric = HEADLINE.get(args.env, ("", True))[0]
@@ -314,6 +320,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             compromised=args.compromised or None,
             source=args.source,
             surrogate=args.surrogate,
+            timing=args.timing,
         )
         for name in names
     }
@@ -398,7 +405,7 @@ def _enjoy(args: argparse.Namespace) -> int:
     from sb3_marlsec.wrappers.timing import check_rate
 
     _threads("enjoy", args.threads)
-    attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source)
+    attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source, timing=args.timing)
     attack.rate = check_rate(args.rate)
     episode = replay(attack, seed=args.seed, render=bool(args.gif))
     print(f"{args.env}, {args.attack} ({args.box} box) at rate {attack.rate:.2f}, episode seed {args.seed}:")

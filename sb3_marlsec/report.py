@@ -41,8 +41,11 @@ def resolve_attack(
     compromised: str | None = None,
     source: str | os.PathLike[str] | None = None,
     surrogate: Any = None,
+    timing: str | None = None,
 ) -> Attack:
     """The attacker to measure.
+
+    :param timing: ``"learned"``: the zoo's learned-timing variant of a learned attack (``source`` unset).
 
     :param surrogate: black box: the surrogate (or its path) a freshly built ``random``/``timed`` attack
         reads (given, it is used instead of the zoo's attacker; learned attackers carry the surrogate they
@@ -60,7 +63,13 @@ def resolve_attack(
 
     if name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
-    if source is not None:
+    if timing is not None and source is None:
+        if name not in LEARNED_OBJECTIVES:
+            raise ValueError(
+                f"timing {timing!r} is for learned attacks {list(LEARNED_OBJECTIVES)}, not {name!r}"
+            )
+        attack = zoo.load_attack(name, env_name, box=box, timing=timing, team=team)
+    elif source is not None:
         path = Path(source)
         if path.is_dir():
             path = path / "best_attack.npz"

@@ -203,6 +203,8 @@ def test_resolve_attack_errors():
         resolve_attack("zero_sum", ENV, source="/no/such/run")
     with pytest.raises(ValueError, match="unknown attack"):
         resolve_attack("bogus", ENV)
+    with pytest.raises(ValueError, match=r"timing 'learned' is for learned attacks .* not 'timed'"):
+        resolve_attack("timed", ENV, timing="learned")
 
 
 def test_learned_attack_with_strategic_timing(tmp_path):
@@ -328,3 +330,7 @@ def test_report_gives_the_learned_timing_variant_its_own_row(attack_zoo, capsys)
     assert main(args) == 0, capsys.readouterr().err
     md = (out / "report.md").read_text()
     assert "| zero_sum |" in md and "| zero_sum (learned timing) |" in md
+    capsys.readouterr()
+    args = ["evaluate", "--env", ENV, "--attack", "zero_sum", "--timing", "learned", "--rates", "0.25"]
+    assert main([*args, "--episodes", "2"]) == 0
+    assert "zero_sum        0.25" in capsys.readouterr().out
