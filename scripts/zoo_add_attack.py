@@ -198,8 +198,9 @@ def main() -> None:
     run_cfg = yaml.safe_dump(config["run"], sort_keys=False).strip().replace("\n", "\n    ")
     timing_note = (
         ', timing="learned")` (an extension beyond DESIGN.md §4: the policy outputs a gate before its action '
-        "and attacks where it is positive, within a budget of round(p * 25) attacked steps per MPE episode, "
-        "or `attacked + 1 <= p * (t + 1)` on SMAX; the realised rate never exceeds p)"
+        "and attacks where it is positive, spending exactly round(p * 25) attacked steps per MPE episode (the "
+        "last steps are attacked whatever the gate once the budget left equals them), or within "
+        "`attacked + 1 <= p * (t + 1)` on SMAX (the realised rate never exceeds p))"
         if args.timing == "learned"
         else ")`"
     )

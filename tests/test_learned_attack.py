@@ -71,15 +71,23 @@ def test_learned_timing_budget_and_features():
         offered.append(timing.should_attack({}, {}))
         if offered[-1]:
             np.testing.assert_allclose(timing.features()[1], (6 - timing.attacked) / 6)
-            timing.commit(True)
+            assert timing.decide(1.0) and not timing.forced
     assert offered == [True] * 6 + [False] * 19  # the episode's budget, then nothing
-    running = LearnedTiming(0.25, slack=0.0)  # no fixed length: attacked + 1 <= p (t + 1)
+    timing.reset(np.random.default_rng(0))
+    declined = []
+    for _ in range(25):  # a gate that never opens: the budget is spent on the last 6 steps anyway
+        assert timing.should_attack({}, {})
+        declined.append(timing.decide(-1.0))
+    assert declined == [False] * 19 + [True] * 6
+    running = LearnedTiming(0.25, slack=0.0)  # no fixed length: attacked + 1 <= p (t + 1), never forced
     running.reset(np.random.default_rng(0))
     pattern = []
     for _ in range(8):
-        pattern.append(running.should_attack({}, {}))
-        running.commit(pattern[-1])
+        offered_now = running.should_attack({}, {})
+        pattern.append(offered_now and running.decide(1.0))
     assert pattern == [False, False, False, True] * 2
+    running.reset(np.random.default_rng(0))
+    assert not any(running.should_attack({}, {}) and running.decide(-1.0) for _ in range(40))
     with pytest.raises(ValueError, match="horizon must be"):
         LearnedTiming(0.5, horizon=0)
     with pytest.raises(ValueError, match="slack must be"):
@@ -106,8 +114,8 @@ def test_gm_with_learned_timing_gates_within_the_budget(team, gate):
     assert steps == 25
     if gate > 0:  # attacks until the budget is spent; the rest of the episode plays out inside one step
         assert (decisions, attacked, info["realised_attack_rate"]) == (6, 6, 0.24)
-    else:  # never attacks: every step is offered, none attacked
-        assert (decisions, attacked, info["realised_attack_rate"]) == (25, 0, 0.0)
+    else:  # never opens: every step is offered, and the budget is spent on the last 6 whatever the gate
+        assert (decisions, attacked, info["realised_attack_rate"]) == (25, 6, 0.24)
 
 
 def test_learned_timing_attack_trains_round_trips_and_keeps_its_budget(team, tmp_path):
@@ -128,7 +136,7 @@ def test_learned_timing_attack_trains_round_trips_and_keeps_its_budget(team, tmp
     first, second = (run_episodes(ENV, team, n_episodes=4, seed=9, attack=a) for a in (attack, loaded))
     assert first.attacked_fraction == second.attacked_fraction
     assert first.team_reward == second.team_reward
-    assert max(first.attacked_fraction) <= 0.24  # never beyond round(p * 25) of 25 steps
+    assert first.attacked_fraction == [0.24] * 4  # exactly round(p * 25) of the 25 steps
     with pytest.raises(ValueError, match=r"unknown timing 'often' for a learned attack; valid"):
         make_attack("zero_sum", team=team, env_name=ENV, compromised="agent_0", timing="often")
     for key, value in team.parameters().items():

@@ -67,8 +67,8 @@ class LearnedAttack(Attack):
         ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s)`` exceeds the calibrated threshold, in training and
         after (:mod:`~sb3_marlsec.attacks.calibration`; the rate table is measured with the trained policy);
         or ``"learned"`` (an extension beyond DESIGN.md §4): the policy also outputs a gate and attacks
-        where it is positive, within a budget of ``round(p * max_cycles)`` steps per episode (or a running
-        budget, see :class:`~sb3_marlsec.wrappers.timing.LearnedTiming`). A ``"learned"`` attacker is
+        where it is positive, spending a budget of ``round(p * max_cycles)`` steps per episode (or within a
+        running budget, see :class:`~sb3_marlsec.wrappers.timing.LearnedTiming`). A ``"learned"`` attacker is
         trained at the rate it will attack at.
     :param calibration_episodes: clean episodes of a ``"timed"`` calibration.
     :param table_episodes: attacked episodes per threshold of a ``"timed"`` rate table.
@@ -248,9 +248,7 @@ class LearnedAttack(Attack):
             return team_actions[m], False
         view = np.concatenate([np.asarray(obs[m], dtype=np.float32).reshape(-1), self.timing.features()])
         action = _predict(self.policy, view[None], deterministic=True)[0]
-        attacked = bool(action[0] > 0.0)
-        self.timing.commit(attacked)
-        if not attacked:
+        if not self.timing.decide(float(action[0])):
             return team_actions[m], False
         mask = None if not action_masks else action_masks.get(m)
         return self.gm.to_env_action(action, mask), True

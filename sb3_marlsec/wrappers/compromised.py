@@ -178,8 +178,7 @@ class CompromisedAgentEnv(gym.Env):
         env_action = self.to_env_action(action, mask)
         attacked = self._attack_now
         if self._gated and attacked:  # the attacker's gate decides at the steps the budget offers
-            attacked = bool(np.asarray(action, dtype=np.float64).reshape(-1)[0] > 0.0)
-            self.timing.commit(attacked)
+            attacked = self.timing.decide(float(np.asarray(action, dtype=np.float64).reshape(-1)[0]))
         reward = team_reward = cost = 0.0
         has_cost = False
         rewards = dict.fromkeys(self.env.possible_agents, 0.0)

@@ -249,7 +249,9 @@ class LearnedTiming(Timing):
     attacked where the gate is positive *and* the budget allows. The budget bounds the realised rate by ``p``:
 
     - fixed-length episodes (MPE: ``max_cycles`` steps, read from the env by :meth:`bind_env`, or
-      ``horizon=``): at most ``round(p * horizon)`` attacked steps per episode, anywhere in it;
+      ``horizon=``): exactly ``round(p * horizon)`` attacked steps per episode, anywhere in it (once the
+      steps left are no more than the budget left, every step is attacked whatever the gate says, so the
+      realised rate is the nominal one);
     - otherwise (SMAX battles end when a side is dead): a running budget, an attack at ``m``'s ``t``-th step
       (from 0) only if ``attacked + 1 <= p * (t + 1) + slack`` (``slack`` 0 by default: the realised rate
       never exceeds ``p``; a slack lets early steps be attacked at the cost of up to ``slack / T`` more).
@@ -277,6 +279,8 @@ class LearnedTiming(Timing):
         self.horizon = None if horizon is None else int(horizon)
         self.slack = float(slack)
         self.steps = self.attacked = 0
+        #: whether the step just offered must be attacked (the rest of the episode is the budget left)
+        self.forced = False
 
     def bind_env(self, env: Any) -> None:
         if self.horizon is None:
@@ -286,6 +290,7 @@ class LearnedTiming(Timing):
     def reset(self, rng: np.random.Generator) -> None:
         super().reset(rng)
         self.steps = self.attacked = 0
+        self.forced = False
 
     @property
     def budget(self) -> int | None:
@@ -303,12 +308,19 @@ class LearnedTiming(Timing):
     ) -> bool:
         """Whether this step (one of ``m``'s) is offered to the attacker's gate; it is counted either way."""
         offered = self._rate > 0.0 and self.allowed()
+        self.forced = (
+            offered
+            and self.horizon is not None
+            and self.horizon - self.steps <= ((self.budget or 0) - self.attacked)
+        )
         self.steps += 1
         return offered
 
-    def commit(self, attacked: bool) -> None:
-        """Record the gate's decision at an offered step."""
-        self.attacked += bool(attacked)
+    def decide(self, gate: float) -> bool:
+        """At an offered step: attack if the gate is positive or the budget must be spent now; recorded."""
+        attacked = bool(gate > 0.0) or self.forced
+        self.attacked += attacked
+        return attacked
 
     def features(self) -> np.ndarray:
         """``[t / horizon, budget left]`` for the step just offered (see the class docstring)."""
