@@ -189,7 +189,8 @@ def main() -> None:
         sign = "<=" if higher_better else ">="
         goal_lines.append(
             f"- {100 * rate:.0f}%: {value:.3f} (seed's strongest {args.box}-box cell {goal}; goal for the strongest of "
-            f"our four attacks {sign} {goal}: this attack {'meets' if met else 'does not meet'} it)"
+            f"our four attacks {sign} {goal}: this attack {'meets' if met else 'does not meet'} it"
+            + (", with the learned timing, an extension beyond DESIGN.md §4)" if args.timing else ")")
         )
     command = config.get("command") or (
         f"marlsec train --attack {args.attack} --box {args.box} --env {args.env} --seed {chosen['seed']}"
