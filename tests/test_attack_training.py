@@ -300,7 +300,7 @@ def test_report_gives_the_learned_timing_variant_its_own_row(attack_zoo, capsys)
     )
     root = zoo.zoo_root()
     folder = root / "attacks" / zoo.attack_id("zero_sum", ENV, "white", "learned")
-    folder.mkdir(parents=True)
+    folder.mkdir(parents=True, exist_ok=True)  # the zoo copy may hold the real one: replaced
     shutil.copyfile(run / "attack.npz", folder / "attack.npz")
     (folder / "README.md").write_text("tiny test attacker\n")
     entry = zoo.add_entry(

@@ -46,7 +46,26 @@ def test_zoo_list_prints_the_table(capsys):
             ["train", "--attack", "zero_sum", "--env", "simple_v3", "--timesteps", "0"],
             "--timesteps must be >= 1",
         ),
-        (["evaluate", "--env", "simple_v3", "--from", "x"], "--from needs one --attack"),
+        (["evaluate", "--env", "simple_v3", "--from", "x"], "--from and --timing need one --attack"),
+        (
+            ["evaluate", "--env", "simple_spread_v3", "--attack", "timed", "--timing", "learned"],
+            "timing 'learned' is for learned attacks",
+        ),
+        (
+            # refused before anything is written
+            [
+                "train",
+                "--attack",
+                "zero_sum",
+                "--env",
+                "simple_spread_v3",
+                "--out",
+                "/no/run",
+                "--hp",
+                "timing=x",
+            ],
+            "unknown timing 'x' for a learned attack",
+        ),
         (["report", "--envs", "nope"], "unknown --envs ['nope']"),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
         (["demo", "--team", "zoo:maddpg/none"], "unknown zoo team 'maddpg/none'"),
