@@ -25,6 +25,17 @@ TINY = {
     "eval_episodes": 2,
     "checkpoint_freq": 100,
 }
+#: a tiny PPO attacker with the learned timing (``timing="learned"``)
+TINY_GATED = {
+    "timing": "learned",
+    "n_steps": 64,
+    "batch_size": 32,
+    "n_epochs": 1,
+    "policy_kwargs": {"net_arch": [16]},
+    "eval_freq": 64,
+    "eval_episodes": 2,
+    "checkpoint_freq": 64,
+}
 TINY_TIMED = {"calibration_episodes": 4, "table_episodes": 1, "anchor_episodes": 2, "eval_episodes": 2}
 
 
@@ -268,18 +279,8 @@ def test_every_offered_learner_has_hyperparameters_and_trains(algo, tmp_path):
 
 def test_learned_timing_run_records_its_command_and_resumes(tmp_path):
     out = tmp_path / "gated"
-    overrides = {
-        "timing": "learned",
-        "n_steps": 64,
-        "batch_size": 32,
-        "n_epochs": 1,
-        "policy_kwargs": {"net_arch": [16]},
-        "eval_freq": 64,
-        "eval_episodes": 2,
-        "checkpoint_freq": 64,
-    }
     kwargs = {"team": TEAM, "rate": 0.25, "algo": "PPO", "out": out, "tensorboard": False}
-    train_attack("zero_sum", ENV, timesteps=64, overrides=overrides, **kwargs)
+    train_attack("zero_sum", ENV, timesteps=64, overrides=TINY_GATED, **kwargs)
     config = yaml.safe_load((out / "config.yml").read_text())
     assert "--algo PPO" in config["command"] and "--rate 0.25" in config["command"]
     assert config["attack_kwargs"] == {"timing": "learned"}
@@ -293,10 +294,8 @@ def test_learned_timing_run_records_its_command_and_resumes(tmp_path):
 
 def test_report_gives_the_learned_timing_variant_its_own_row(attack_zoo, capsys):
     run = attack_zoo / "runs" / "gated"
-    overrides = {"timing": "learned", "n_steps": 64, "batch_size": 32, "n_epochs": 1, "eval_freq": 64}
-    overrides |= {"eval_episodes": 2, "checkpoint_freq": 64, "policy_kwargs": {"net_arch": [16]}}
     train_attack(
-        "zero_sum", ENV, team=TEAM, rate=0.25, algo="PPO", timesteps=64, out=run, overrides=overrides
+        "zero_sum", ENV, team=TEAM, rate=0.25, algo="PPO", timesteps=64, out=run, overrides=TINY_GATED
     )
     root = zoo.zoo_root()
     folder = root / "attacks" / zoo.attack_id("zero_sum", ENV, "white", "learned")
