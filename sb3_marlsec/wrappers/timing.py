@@ -246,7 +246,9 @@ class LearnedTiming(Timing):
 
     An extension beyond DESIGN.md §4's two timings (Bernoulli and Lin et al.'s c-threshold), for learned
     attackers only (``timing="learned"``): their policy outputs a gate before its action, and ``m`` is
-    attacked where the gate is positive *and* the budget allows. The budget bounds the realised rate by ``p``:
+    attacked where the gate is positive *and* the budget allows (Lin et al. 2017 time their attack by ``c``;
+    here the attacker learns when, as the seed paper's Sec. 3.3 asks of *strategic* timing). The budget fixes
+    (MPE) or bounds (SMAX) the realised rate:
 
     - fixed-length episodes (MPE: ``max_cycles`` steps, read from the env by :meth:`bind_env`, or
       ``horizon=``): exactly ``round(p * horizon)`` attacked steps per episode, anywhere in it (once the
