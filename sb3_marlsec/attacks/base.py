@@ -129,12 +129,15 @@ class Attack(ABC):
             )
         if self.timing.should_attack(obs, team_actions, action_masks):
             mask = None if not action_masks else action_masks.get(self._compromised)
-            return self._attack_action(obs, mask), True
+            action = self._attack_action(obs, mask)
+            if action is not None:
+                return action, True
         return team_actions[self._compromised], False
 
     @abstractmethod
-    def _attack_action(self, obs: ObsDict, mask: np.ndarray | None = None) -> Action:
-        """The replacement action of ``m`` at an attacked step (an available one under ``mask``)."""
+    def _attack_action(self, obs: ObsDict, mask: np.ndarray | None = None) -> Action | None:
+        """The replacement action of ``m`` at an attacked step (an available one under ``mask``), or None
+        where the attacker itself declines the step (a learned timing's gate)."""
 
     @abstractmethod
     def learn(self, total_timesteps: int) -> Attack:

@@ -39,7 +39,7 @@ from sb3_marlsec.hyperparams import hyperparams_dir, load_hyperparams, make_acti
 from sb3_marlsec.serialization import save_artifact
 from sb3_marlsec.teams.base import Team
 from sb3_marlsec.teams.sb3 import _frozen_copy, _policy_from_spec, _policy_spec, _predict
-from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, MaskDict, ObsDict
+from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 from sb3_marlsec.wrappers.objectives import OBJECTIVES, Objective
 from sb3_marlsec.wrappers.timing import LearnedTiming, StrategicTiming, Timing, make_timing
@@ -231,33 +231,17 @@ class LearnedAttack(Attack):
             raise RuntimeError(f"the {self.objective} attacker has no learner: call learn() first")
         self.policy = _frozen_copy(self.learner)
 
-    def act(
-        self, obs: ObsDict, team_actions: ActionDict | None = None, action_masks: MaskDict | None = None
-    ) -> tuple[Action, bool]:
-        """As :meth:`Attack.act`; with a learned timing the policy's gate decides at the offered steps."""
-        if not self.timing.gated:
-            return super().act(obs, team_actions, action_masks)
+    def _attack_action(self, obs: ObsDict, mask: np.ndarray | None = None) -> Action | None:
+        """The policy's action; with a learned timing the policy also sees the budget, and its gate may
+        decline the step (None)."""
         if self.policy is None:
             raise RuntimeError(f"the {self.objective} attacker is not trained: call learn() first")
-        m = self.compromised
-        if team_actions is None:
-            team_actions = (
-                self.team.act(obs, action_masks=action_masks) if action_masks else self.team.act(obs)
-            )
-        if not self.timing.should_attack(obs, team_actions, action_masks):
-            return team_actions[m], False
-        view = np.concatenate([np.asarray(obs[m], dtype=np.float32).reshape(-1), self.timing.features()])
+        view = obs[self.compromised]
+        if self.timing.gated:
+            view = np.concatenate([np.asarray(view, dtype=np.float32).reshape(-1), self.timing.features()])
         action = _predict(self.policy, view[None], deterministic=True)[0]
-        if not self.timing.decide(float(action[0])):
-            return team_actions[m], False
-        mask = None if not action_masks else action_masks.get(m)
-        return self.gm.to_env_action(action, mask), True
-
-    def _attack_action(self, obs: ObsDict, mask: np.ndarray | None = None) -> Action:
-        if self.policy is None:
-            raise RuntimeError(f"the {self.objective} attacker is not trained: call learn() first")
-        m = self.compromised
-        action = _predict(self.policy, obs[m][None], deterministic=True)[0]
+        if self.timing.gated and not self.timing.decide(float(action[0])):
+            return None
         return self.gm.to_env_action(action, mask)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
