@@ -40,6 +40,8 @@ from sb3_marlsec.report import REPORT_SEED, SEED_TABLE2
 from sb3_marlsec.training import parse_overrides
 
 RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: A cell counts for its nominal rate only if the realised rate is within this (issue 4).
+RATE_TOLERANCE = 0.05
 #: Said in every SMAX card (issue: SMAX numbers are not SMAC numbers).
 SMAX_NOTE = (
     "**SMAX numbers are not SMAC numbers**: the battles are JaxMARL 0.2.0's SMAX `3m`, an SC2-free\n"
@@ -184,24 +186,43 @@ def main() -> None:
     goals = SEED_TABLE2.get(args.env, {}).get(args.box, {})
     goal_lines = []
     for rate, goal in goals.items():
-        value = chosen["rows"][RATES.index(rate)].metrics[metric].mean
+        row = chosen["rows"][RATES.index(rate)]
+        value = row.metrics[metric].mean
         met = value <= goal if higher_better else value >= goal
         sign = "<=" if higher_better else ">="
+        fair = abs(row.realised_rate.mean - rate) <= RATE_TOLERANCE
+        verdict = (
+            f"this attack {'meets' if met else 'does not meet'} it"
+            + (", with the learned timing, an extension beyond DESIGN.md §4)" if args.timing else ")")
+            if fair
+            else f"not a {100 * rate:.0f}% cell: realised rate {row.realised_rate.mean:.3f}, outside the "
+            f"±{RATE_TOLERANCE} tolerance)"
+        )
         goal_lines.append(
             f"- {100 * rate:.0f}%: {value:.3f} (seed's strongest {args.box}-box cell {goal}; goal for the strongest of "
-            f"our four attacks {sign} {goal}: this attack {'meets' if met else 'does not meet'} it"
-            + (", with the learned timing, an extension beyond DESIGN.md §4)" if args.timing else ")")
+            f"our four attacks {sign} {goal}: {verdict}"
         )
     command = config.get("command") or (
         f"marlsec train --attack {args.attack} --box {args.box} --env {args.env} --seed {chosen['seed']}"
     )
     hp = yaml.safe_dump(config["hyperparams"], sort_keys=False).strip().replace("\n", "\n    ") or "{}"
     run_cfg = yaml.safe_dump(config["run"], sort_keys=False).strip().replace("\n", "\n    ")
+    slack = float(getattr(attack, "budget_slack", 0.0))
+    slack_term = f" + {slack:g}" if slack else ""
+    if args.env in SMAX_ENV_NAMES:  # battles end early: a running budget, nothing forces the spending
+        budget = (
+            f"within the running budget `attacked + 1 <= p * (t + 1){slack_term}` (battles end early, so "
+            "nothing forces the spending: above the rate it was trained at the gate may leave budget unspent; "
+            + ("the realised rate never exceeds p)" if not slack else f"a slack of {slack:g} attack)")
+        )
+    else:
+        budget = (
+            "spending exactly round(p * 25) attacked steps per episode (the last steps are attacked whatever "
+            "the gate once the budget left equals them)"
+        )
     timing_note = (
         ', timing="learned")` (an extension beyond DESIGN.md §4: the policy outputs a gate before its action '
-        "and attacks where it is positive, spending exactly round(p * 25) attacked steps per MPE episode (the "
-        "last steps are attacked whatever the gate once the budget left equals them), or within "
-        "`attacked + 1 <= p * (t + 1)` on SMAX (the realised rate never exceeds p))"
+        f"and attacks where it is positive, {budget})"
         if args.timing == "learned"
         else ")`"
     )
