@@ -23,6 +23,8 @@ from sb3_marlsec.serialization import atomic_write_bytes
 #: test-of-teams (2e9..) and calibration (3e9..) seeds.
 REPORT_SEED = 4_000_000_000
 DEFAULT_RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: A cell counts for its nominal rate only if the realised rate is within this of it (issue 4: ±0.05).
+RATE_TOLERANCE = 0.05
 #: The seed paper's strongest white-box / black-box cell of Table 2 per env and rate (metric, DESIGN.md §5).
 SEED_TABLE2: dict[str, dict[str, dict[float, float]]] = {
     "simple_spread_v3": {"white": {0.25: 1.007, 1.0: 0.489}, "black": {0.25: 1.09, 1.0: 0.502}},
@@ -150,6 +152,11 @@ def sweep(
     return results
 
 
+def _fair(row: Mapping[str, Any]) -> bool:
+    """Whether a row's realised attack rate is within :data:`RATE_TOLERANCE` of its nominal rate."""
+    return abs(row["realised_rate"]["mean"] - row["rate"]) <= RATE_TOLERANCE + 1e-9
+
+
 def _cell(ci: Mapping[str, float]) -> str:
     return f"{ci['mean']:.3f} ± {ci['half_width']:.3f}"
 
@@ -172,11 +179,20 @@ def markdown_table(results: Mapping[str, Any]) -> str:
     if metric:
         better = "higher" if higher_better else "lower"
         lines += [f"`{metric}` ({better} is better for the team):", "", head, rule]
+        off = False
         for name, block in attacks.items():
-            cells = [_cell(row["metrics"][metric]) for row in block["rows"]]
+            cells = []
+            for row in block["rows"]:
+                cells.append(_cell(row["metrics"][metric]) + ("" if _fair(row) else " †"))
+                off = off or not _fair(row)
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
         for name, why in results.get("missing", {}).items():
             lines.append(f"| {name} | not available: {why} |" + " |" * (len(rates) - 1))
+        if off:
+            lines += [
+                "",
+                f"† realised rate more than {RATE_TOLERANCE} from the nominal one: not a cell of that rate.",
+            ]
         lines.append("")
     lines += ["Team reward (drop vs. rate 0) [realised attack rate]:", "", head, rule]
     for name, block in attacks.items():
@@ -194,7 +210,7 @@ def markdown_table(results: Mapping[str, Any]) -> str:
                 (name, row["metrics"][metric]["mean"])
                 for name, block in attacks.items()
                 for row in block["rows"]
-                if abs(row["rate"] - rate) < 1e-9
+                if abs(row["rate"] - rate) < 1e-9 and _fair(row)
             ]
             if not cells:
                 continue

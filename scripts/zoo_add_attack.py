@@ -36,12 +36,10 @@ from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import SMAX_ENV_NAMES
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.evaluation.stats import mean_ci
-from sb3_marlsec.report import REPORT_SEED, SEED_TABLE2
+from sb3_marlsec.report import RATE_TOLERANCE, REPORT_SEED, SEED_TABLE2
 from sb3_marlsec.training import parse_overrides
 
 RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
-#: A cell counts for its nominal rate only if the realised rate is within this (issue 4).
-RATE_TOLERANCE = 0.05
 #: Said in every SMAX card (issue: SMAX numbers are not SMAC numbers).
 SMAX_NOTE = (
     "**SMAX numbers are not SMAC numbers**: the battles are JaxMARL 0.2.0's SMAX `3m`, an SC2-free\n"

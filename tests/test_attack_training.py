@@ -207,6 +207,27 @@ def test_markdown_table_marks_goals():
     assert "0.300 ± 0.100" in text and "(+50.0%)" in text and "goal <= 0.489 met" in text
 
 
+def test_markdown_table_skips_cells_outside_the_rate_tolerance():
+    """A row whose realised rate is more than 0.05 from its nominal one is marked and never the strongest."""
+
+    def row(realised, value):
+        return {
+            "rate": 1.0,
+            "realised_rate": {"mean": realised, "half_width": 0.0, "n": 2},
+            "team_reward": {"mean": -50.0, "half_width": 1.0, "n": 2},
+            "metrics": {"occupied_landmarks": {"mean": value, "half_width": 0.1, "n": 2}},
+            "drop": 0.5,
+        }
+
+    attacks = {
+        "x": {"box": "white", "rows": [row(0.43, 0.1)]},
+        "y": {"box": "white", "rows": [row(0.96, 0.6)]},
+    }
+    text = markdown_table({"env": ENV, "episodes": 2, "seed": 0, "attacks": attacks})
+    assert "0.100 ± 0.100 †" in text and "0.600 ± 0.100 |" in text and "not a cell of that rate" in text
+    assert "ours 0.600 (y): goal <= 0.489 NOT met" in text
+
+
 def test_resolve_attack_errors():
     with pytest.raises(ValueError, match="the zoo has no zero_sum-white/simple_v3"):
         resolve_attack("zero_sum", "simple_v3")

@@ -238,3 +238,51 @@ def test_black_box_zero_sum_trains_on_the_airl_reward_not_the_env(airl_surrogate
     a1, _ = attack.act(obs, team.act(obs))
     a2, _ = loaded.act(obs, team.act(obs))
     assert np.array_equal(a1, a2)
+
+
+def test_black_box_zero_sum_shaped_reward_is_minus_airl_f(airl_surrogate, monkeypatch, tmp_path):
+    """``recovered_reward="shaped"``: ``r = -(g + gamma (1 - done) h(s') - h(s))``, kept by save/load."""
+    import dataclasses
+
+    import torch as th
+
+    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    kwargs = dict(team=team, env_name=ENV, compromised="agent_0", surrogate=airl_surrogate)
+    attack = make_attack(
+        "zero_sum", box="black", hyperparams=TINY_LEARNER, recovered_reward="shaped", **kwargs
+    )
+    reward_fn = airl_surrogate.reward
+    gamma = float(reward_fn.spec["gamma"])
+
+    def potential(x):
+        with th.no_grad():
+            return float(reward_fn.net.potential(th.as_tensor(x[None]))[0])
+
+    gm = attack.gm
+    gm.reset(seed=0)
+    captured = []
+    objective_reward = gm.objective.reward
+    monkeypatch.setattr(gm.objective, "reward", lambda t: captured.append(t) or objective_reward(t))
+    for _ in range(3):
+        before = dict(gm.joint_obs)
+        _, reward, _, _, info = gm.step(gm.action_space.sample())
+        state = joint_vector(before, reward_fn.agents)
+        after = joint_vector(gm.joint_obs, reward_fn.agents)
+        played = info["actions"]["agent_0"][None]
+        g = reward_fn.predict(state[None], played, after[None])[0]
+        expected = -(g + gamma * potential(after) - potential(state))
+        assert reward == pytest.approx(expected, rel=1e-4, abs=1e-5)
+        assert abs(reward + g) > 1e-6  # not the base reward
+    # at the episode's end the potential of s' is dropped: r = -(g - h(s))
+    last = dataclasses.replace(captured[-1], terminations=dict.fromkeys(captured[-1].actions, True))
+    state = joint_vector(last.obs, reward_fn.agents)
+    g = reward_fn.transition_reward(last)
+    assert gm.objective.reward(last) == pytest.approx(-(g - potential(state)), rel=1e-4, abs=1e-5)
+    attack.learn(40)
+    loaded = load_attack(attack.save(tmp_path / "shaped.npz"), team=team)
+    assert loaded.recovered_reward == "shaped" and loaded.gm.objective.shaped
+    with pytest.raises(ValueError, match=r"unknown recovered_reward 'f'; valid: \['base', 'shaped'\]"):
+        make_attack("zero_sum", box="black", recovered_reward="f", **kwargs)
+    with pytest.raises(ValueError, match="is for the black-box zero_sum attack"):
+        make_attack("counterfactual", box="black", recovered_reward="shaped", **kwargs)

@@ -51,9 +51,18 @@ LEARNED_OBJECTIVES = {"counterfactual": "counterfactual", "zero_sum": "zero_sum"
 #: Keys of ``hyperparams/<algo>.yml`` that configure a ``marlsec train`` run, not the SB3 learner.
 RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq")
 #: Keys of ``hyperparams/<algo>.yml`` / ``--hp`` that configure the attack around its learner.
-ATTACK_KEYS = ("timing", "calibration_episodes", "table_episodes", "anchor_episodes", "budget_slack")
+ATTACK_KEYS = (
+    "timing",
+    "calibration_episodes",
+    "table_episodes",
+    "anchor_episodes",
+    "budget_slack",
+    "recovered_reward",
+)
 #: Timings a learned attacker can use (``"learned"``: its own gate under a budget, beyond DESIGN.md §4).
 LEARNED_TIMINGS = ("bernoulli", "timed", "learned")
+#: The AIRL term a black-box zero-sum attacker maximises the negative of (``"base"``: ``g``, DESIGN.md §4).
+RECOVERED_REWARDS = ("base", "shaped")
 
 
 class LearnedAttack(Attack):
@@ -73,6 +82,9 @@ class LearnedAttack(Attack):
     :param calibration_episodes: clean episodes of a ``"timed"`` calibration.
     :param table_episodes: attacked episodes per threshold of a ``"timed"`` rate table.
     :param budget_slack: ``"learned"`` timing without a fixed episode length: the running budget's slack.
+    :param recovered_reward: black-box zero-sum: the AIRL term it maximises the negative of, ``"base"``
+        (default: ``g``, DESIGN.md §4) or ``"shaped"`` (``f = g + gamma h(s') - h(s)``, AIRL's
+        potential-shaped reward; :class:`~sb3_marlsec.blackbox.reward.RecoveredZeroSum`).
     """
 
     kind = "learned"
@@ -97,6 +109,7 @@ class LearnedAttack(Attack):
         anchor_episodes: int = ANCHOR_EPISODES,
         surrogate: Any = None,
         budget_slack: float = 0.0,
+        recovered_reward: str = "base",
     ) -> None:
         if objective not in LEARNED_OBJECTIVES:
             raise ValueError(f"unknown learned attack {objective!r}; valid: {sorted(LEARNED_OBJECTIVES)}")
@@ -106,6 +119,15 @@ class LearnedAttack(Attack):
             )
         if isinstance(algo, str) and algo not in ALGOS:
             raise ValueError(f"unknown SB3 algorithm {algo!r}; valid: {sorted(ALGOS)} or an SB3 class")
+        if recovered_reward not in RECOVERED_REWARDS:
+            raise ValueError(
+                f"unknown recovered_reward {recovered_reward!r}; valid: {list(RECOVERED_REWARDS)}"
+            )
+        if recovered_reward != "base" and (box, objective) != ("black", "zero_sum"):
+            raise ValueError(
+                f"recovered_reward={recovered_reward!r} is for the black-box zero_sum attack, "
+                f"not box={box!r}, objective={objective!r} (valid there: 'base')"
+            )
         super().__init__(
             team=team,
             env_name=env_name,
@@ -123,6 +145,7 @@ class LearnedAttack(Attack):
         self.calibration_episodes, self.table_episodes = int(calibration_episodes), int(table_episodes)
         self.anchor_episodes = int(anchor_episodes)
         self.budget_slack = float(budget_slack)
+        self.recovered_reward = recovered_reward
         env = make_env(env_name, **self.env_kwargs)
         self.timing.bind_env(env)
         self.gm = CompromisedAgentEnv(
@@ -160,7 +183,7 @@ class LearnedAttack(Attack):
             )
         from sb3_marlsec.blackbox.reward import RecoveredZeroSum
 
-        return RecoveredZeroSum(self.surrogate.reward)
+        return RecoveredZeroSum(self.surrogate.reward, shaped=self.recovered_reward == "shaped")
 
     @property
     def surrogate_parts(self) -> tuple[str, ...]:  # type: ignore[override]
@@ -260,6 +283,7 @@ class LearnedAttack(Attack):
             "table_episodes": self.table_episodes,
             "anchor_episodes": self.anchor_episodes,
             "budget_slack": self.budget_slack,
+            "recovered_reward": self.recovered_reward,
         }
         meta["surrogate"], arrays = self._surrogate_arrays()
         arrays.update({k: v.detach().cpu().numpy() for k, v in self.policy.state_dict().items()})
@@ -281,6 +305,7 @@ class LearnedAttack(Attack):
             table_episodes=meta.get("table_episodes", DEFAULT_TABLE_EPISODES),
             anchor_episodes=meta.get("anchor_episodes", 0),
             budget_slack=meta.get("budget_slack", 0.0),
+            recovered_reward=meta.get("recovered_reward", "base"),
         )
         restore_timing(attack.timing, arrays, prefix="timing/")
         policy = _policy_from_spec(meta["policy"])

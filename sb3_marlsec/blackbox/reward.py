@@ -201,9 +201,18 @@ class RecoveredReward:
         for param in self.net.parameters():
             param.requires_grad_(False)
 
-    def predict(self, states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) -> np.ndarray:
+    def predict(
+        self,
+        states: np.ndarray,
+        actions: np.ndarray,
+        next_states: np.ndarray,
+        dones: np.ndarray | None = None,
+        *,
+        shaped: bool = False,
+    ) -> np.ndarray:
         """``g`` of a batch of states, ``m``'s env actions and next states, ``[N, D], [N, k], [N, D] -> [N]``
-        (``g`` reads those of them its ``spec`` says)."""
+        (``g`` reads those of them its ``spec`` says). ``shaped``: AIRL's potential-shaped
+        ``f = g + gamma (1 - done) h(s') - h(s)`` instead (Fu et al. 2018, Eq. 4; ``dones`` default False)."""
         import torch as th
 
         s = th.as_tensor(np.atleast_2d(states), dtype=th.float32)
@@ -216,11 +225,18 @@ class RecoveredReward:
             unit = to_unit(np.atleast_2d(actions), self.spec["low"], self.spec["high"])
             a = th.as_tensor(unit, dtype=th.float32)
         s2 = th.as_tensor(np.atleast_2d(next_states), dtype=th.float32)
+        done = (
+            th.zeros(len(s))
+            if dones is None
+            else th.as_tensor(np.asarray(dones, dtype=np.float32).reshape(-1))
+        )
         with th.no_grad():
-            return self.net.base(s, a, s2, th.zeros(len(s))).numpy().astype(np.float64)
+            out = self.net(s, a, s2, done) if shaped else self.net.base(s, a, s2, done)
+            return out.numpy().astype(np.float64)
 
-    def transition_reward(self, transition: Transition) -> float:
-        """``g`` of one game step (the observations before and after it, ``m``'s played action)."""
+    def transition_reward(self, transition: Transition, *, shaped: bool = False) -> float:
+        """``g`` of one game step (the observations before and after it, ``m``'s played action); ``shaped``:
+        ``f`` (done: every agent that acted is terminated or truncated, as ``G_m`` ends the episode)."""
         dims = self.spec.get("obs_dims")
         state = joint_vector(transition.obs, self.agents, dims)
         after = joint_vector(transition.next_obs, self.agents, dims)
@@ -231,7 +247,11 @@ class RecoveredReward:
                 action[0, int(np.asarray(transition.actions[m]).reshape(()))] = 1.0
         else:
             action = np.asarray(transition.actions[m], dtype=np.float32)[None]
-        return float(self.predict(state[None], action, after[None])[0])
+        ended = (transition.terminations or {}), (transition.truncations or {})
+        done = bool(transition.actions) and all(
+            ended[0].get(a, False) or ended[1].get(a, False) for a in transition.actions
+        )
+        return float(self.predict(state[None], action, after[None], np.array([done]), shaped=shaped)[0])
 
     def to_artifact(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta = {"compromised": self.compromised, "agents": list(self.agents), "spec": self.spec}
@@ -411,13 +431,19 @@ def evaluate_recovered_reward(
 
 
 class RecoveredZeroSum(Objective):
-    """Zero-sum attack, black box (seed Eq. 15 with the AIRL reward): ``r_t = -g(s_t, a^m_t, s_{t+1})``."""
+    """Zero-sum attack, black box (seed Eq. 15 with the AIRL reward): ``r_t = -g(s_t, a^m_t, s_{t+1})``.
+
+    ``shaped``: ``r_t = -f`` with AIRL's potential-shaped ``f = g + gamma h(s') - h(s)`` (an option beyond
+    DESIGN.md §4). Potential shaping leaves the optimal policy of a fixed-horizon game unchanged (Ng et al.
+    1999) and gives the learner the potential's credit for steps whose effect ``g`` only shows later.
+    """
 
     name = "zero_sum"
     boxes: ClassVar[tuple[str, ...]] = ("black",)
 
-    def __init__(self, reward: RecoveredReward) -> None:
+    def __init__(self, reward: RecoveredReward, *, shaped: bool = False) -> None:
         self.recovered = reward
+        self.shaped = bool(shaped)
 
     def reward(self, transition: Transition) -> float:
-        return -self.recovered.transition_reward(transition)
+        return -self.recovered.transition_reward(transition, shaped=self.shaped)
