@@ -1,0 +1,102 @@
+"""Does minus the AIRL reward rank smax_3m attackers the way the battles' outcomes do?
+
+    python benchmarks/smax_airl_return.py [--surrogate runs/recon/smax_3m/ally_0/surrogate.npz]
+        [--battles 100] [--rate 0.25] [ATTACK.npz ...]
+
+A diagnostic of the black-box zero-sum objective (seed Eq. 15 with AIRL's reward, Fu et al. 2018): for the
+clean team and for each given attacker (default: the zoo's white learned-timing zero_sum and white random
+attackers) at ``--rate``, the win rate and the per-battle return ``sum_t -g(s_t, a^m_t, s_{t+1})`` that the
+black-box attacker maximises, with 95% CIs, on battles seeded 7e9.. (apart from every training, validation,
+calibration and test range). The AIRL potential-shaped return ``sum_t -f`` is printed beside it. It reads the
+battles' outcomes, which no black-box attack does.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from sb3_marlsec import zoo
+from sb3_marlsec.attacks import load_attack
+from sb3_marlsec.blackbox import Surrogate, default_surrogate_path
+from sb3_marlsec.blackbox.reward import joint_vector
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.evaluation.stats import mean_ci
+from sb3_marlsec.evaluation.team_eval import live_agents
+from sb3_marlsec.teams.base import mask_kwargs
+
+SEED = 7_000_000_000
+
+
+def airl_returns(surrogate: Surrogate, team, attack, n_battles: int) -> tuple[list, list, list]:
+    """Per battle: minus the summed ``g``, minus the summed shaped ``f``, and whether the team won."""
+    reward = surrogate.reward
+    dims, k, m = reward.spec.get("obs_dims"), int(reward.spec["act_dim"]), reward.compromised
+    env = make_env("smax_3m")
+    base, shaped, won = [], [], []
+    for e in range(n_battles):
+        obs, infos = env.reset(seed=SEED + e)
+        team.reset(seed=SEED + e)
+        if attack is not None:
+            attack.reset(seed=SEED + e)
+        g_sum = f_sum = 0.0
+        win = False
+        while env.agents:
+            obs, live = live_agents(env.agents, obs, infos)
+            kw = mask_kwargs(live)
+            actions = team.act(obs, deterministic=True, **kw)
+            if attack is not None and m in obs:
+                actions[m], hit = attack.act(obs, actions, **kw)
+                if hit:
+                    team.observe_actions(actions)
+            state = joint_vector(obs, reward.agents, dims)
+            action = np.zeros((1, k), np.float32)
+            if m in actions:
+                action[0, int(np.asarray(actions[m]).reshape(()))] = 1.0
+            obs, _, _, _, infos = env.step(actions)
+            after = joint_vector(obs, reward.agents, dims)
+            done = np.array([not env.agents])
+            g_sum += float(reward.predict(state[None], action, after[None], done)[0])
+            f_sum += float(reward.predict(state[None], action, after[None], done, shaped=True)[0])
+            win = win or any(bool(info.get("battle_won", False)) for info in infos.values())
+        base.append(-g_sum)
+        shaped.append(-f_sum)
+        won.append(float(win))
+    env.close()
+    return base, shaped, won
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("attacks", nargs="*", help="saved attacks (default: two of the zoo's)")
+    parser.add_argument("--surrogate", default=None, help="a `marlsec recon --airl-timesteps N` surrogate")
+    parser.add_argument("--battles", type=int, default=100)
+    parser.add_argument("--rate", type=float, default=0.25)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    surrogate = Surrogate.load(args.surrogate or default_surrogate_path("smax_3m", "ally_0"))
+    if surrogate.reward is None:
+        raise SystemExit("the surrogate has no AIRL reward: build it with `marlsec recon --airl-timesteps N`")
+    team = zoo.load_team("qmix", "smax_3m")
+    paths = args.attacks or [
+        str(zoo.zoo_root() / "attacks" / "zero_sum-white-learned" / "smax_3m" / "attack.npz"),
+        str(zoo.zoo_root() / "attacks" / "random-white" / "smax_3m" / "attack.npz"),
+    ]
+    print(f"smax_3m, {args.battles} battles (seeds {SEED}..), rate {args.rate}, 95% CI")
+    print(f"{'attacker':70s} {'win rate':>15s} {'sum -g':>16s} {'sum -f':>16s}")
+    for path in [None, *paths]:
+        attack = None if path is None else load_attack(path, team=team)
+        if attack is not None:
+            attack.rate = args.rate
+        base, shaped, won = airl_returns(surrogate, team, attack, args.battles)
+        row = [mean_ci(won), mean_ci(base), mean_ci(shaped)]
+        cells = " ".join(f"{c.mean:8.3f} ± {c.half_width:5.3f}" for c in row)
+        print(f"{path or 'clean':70s} {cells}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
