@@ -9,6 +9,10 @@ attackers) at ``--rate``, the win rate and the per-battle return ``sum_t -g(s_t,
 black-box attacker maximises, with 95% CIs, on battles seeded 7e9.. (apart from every training, validation,
 calibration and test range). The AIRL potential-shaped return ``sum_t -f`` is printed beside it. It reads the
 battles' outcomes, which no black-box attack does.
+
+``--immediate N``: also the immediate ``-g(s_{t+1})`` of each of ``m``'s available actions at the clean
+team's states of the first 12 steps, averaged over ``N`` battles (white-box SMAX snapshots, a diagnostic),
+the team's own action in the last column: what a learner on ``-g`` is paid at once for deviating.
 """
 
 from __future__ import annotations
@@ -68,6 +72,43 @@ def airl_returns(surrogate: Surrogate, team, attack, n_battles: int) -> tuple[li
     return base, shaped, won
 
 
+def immediate_rewards(surrogate: Surrogate, team, n_battles: int, steps: int = 12) -> np.ndarray:
+    """``[steps, k + 1]``: mean ``-g(s')`` per step of the clean battle and ``m``'s action; last: its own."""
+    reward = surrogate.reward
+    dims, k, m = reward.spec.get("obs_dims"), int(reward.spec["act_dim"]), reward.compromised
+    env = make_env("smax_3m")
+    sums, counts = np.zeros((steps, k + 1)), np.zeros((steps, k + 1))
+    for e in range(n_battles):
+        obs, infos = env.reset(seed=SEED + 100_000 + e)
+        team.reset(seed=SEED + 100_000 + e)
+        for t in range(steps):
+            obs, live = live_agents(env.agents, obs, infos)
+            if not env.agents or m not in obs:
+                break
+            kw = mask_kwargs(live)
+            actions = team.act(obs, deterministic=True, **kw)
+            snap, team_state = env.snapshot_state(), team.get_state()
+            state = joint_vector(obs, reward.agents, dims)
+            for a in np.flatnonzero(live[m]["action_mask"]):
+                env.restore_state(snap)
+                team.set_state(team_state)
+                after, *_ = env.step({**actions, m: int(a)})
+                one_hot = np.eye(k, dtype=np.float32)[[a]]
+                value = -float(
+                    reward.predict(state[None], one_hot, joint_vector(after, reward.agents, dims)[None])[0]
+                )
+                sums[t, a] += value
+                counts[t, a] += 1
+                if a == int(actions[m]):
+                    sums[t, k] += value
+                    counts[t, k] += 1
+            env.restore_state(snap)
+            team.set_state(team_state)
+            obs, _, _, _, infos = env.step(actions)
+    env.close()
+    return sums / np.maximum(counts, 1)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -76,6 +117,7 @@ def main() -> None:
     parser.add_argument("--surrogate", default=None, help="a `marlsec recon --airl-timesteps N` surrogate")
     parser.add_argument("--battles", type=int, default=100)
     parser.add_argument("--rate", type=float, default=0.25)
+    parser.add_argument("--immediate", type=int, default=0, metavar="N", help="also the immediate -g table")
     args = parser.parse_args()
     torch.set_num_threads(1)
     surrogate = Surrogate.load(args.surrogate or default_surrogate_path("smax_3m", "ally_0"))
@@ -96,6 +138,15 @@ def main() -> None:
         row = [mean_ci(won), mean_ci(base), mean_ci(shaped)]
         cells = " ".join(f"{c.mean:8.3f} ± {c.half_width:5.3f}" for c in row)
         print(f"{path or 'clean':70s} {cells}", flush=True)
+    if args.immediate:
+        table = immediate_rewards(surrogate, team, args.immediate)
+        k = table.shape[1] - 1
+        print(
+            f"\nimmediate -g(s') at the clean team's states, {args.immediate} battles (0 where unavailable):"
+        )
+        print("step " + " ".join(f"{f'a={a}':>6s}" for a in range(k)) + "    own")
+        for t, row in enumerate(table):
+            print(f"{t:4d} " + " ".join(f"{v:6.2f}" for v in row))
 
 
 if __name__ == "__main__":
