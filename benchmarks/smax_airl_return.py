@@ -72,12 +72,18 @@ def airl_returns(surrogate: Surrogate, team, attack, n_battles: int) -> tuple[li
     return base, shaped, won
 
 
-def immediate_rewards(surrogate: Surrogate, team, n_battles: int, steps: int = 12) -> np.ndarray:
-    """``[steps, k + 1]``: mean ``-g(s')`` per step of the clean battle and ``m``'s action; last: its own."""
+def immediate_rewards(
+    surrogate: Surrogate, team, n_battles: int, steps: int = 12
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``[steps, k + 1]``: mean ``-g(s')`` per step of the clean battle and ``m``'s action, last column its
+    own action; and (with ``T_Phi`` in the surrogate) ``[steps, k]``: the gain over its own action that
+    ``-g`` of ``T_Phi``'s predicted next state shows (what ``recovered_reward="debiased"`` takes out)."""
     reward = surrogate.reward
     dims, k, m = reward.spec.get("obs_dims"), int(reward.spec["act_dim"]), reward.compromised
+    model = surrogate.transition
     env = make_env("smax_3m")
     sums, counts = np.zeros((steps, k + 1)), np.zeros((steps, k + 1))
+    predicted = np.zeros((steps, k))
     for e in range(n_battles):
         obs, infos = env.reset(seed=SEED + 100_000 + e)
         team.reset(seed=SEED + 100_000 + e)
@@ -89,7 +95,16 @@ def immediate_rewards(surrogate: Surrogate, team, n_battles: int, steps: int = 1
             actions = team.act(obs, deterministic=True, **kw)
             snap, team_state = env.snapshot_state(), team.get_state()
             state = joint_vector(obs, reward.agents, dims)
+            guesses = {}
             for a in np.flatnonzero(live[m]["action_mask"]):
+                if model is not None:
+                    start = {x: np.asarray(obs[x], np.float32)[None] for x in model.agents}
+                    acts = {
+                        x: surrogate.action_vector(x, {**actions, m: int(a)}[x])[None] for x in model.agents
+                    }
+                    nxt = model.predict(start, acts)
+                    guess = joint_vector({x: v[0] for x, v in nxt.items()}, reward.agents, dims)
+                    guesses[a] = -float(reward.predict(state[None], acts[m], guess[None])[0])
                 env.restore_state(snap)
                 team.set_state(team_state)
                 after, *_ = env.step({**actions, m: int(a)})
@@ -102,11 +117,14 @@ def immediate_rewards(surrogate: Surrogate, team, n_battles: int, steps: int = 1
                 if a == int(actions[m]):
                     sums[t, k] += value
                     counts[t, k] += 1
+            for a, guess in guesses.items():
+                predicted[t, a] += guess - guesses[int(actions[m])]
             env.restore_state(snap)
             team.set_state(team_state)
             obs, _, _, _, infos = env.step(actions)
     env.close()
-    return sums / np.maximum(counts, 1)
+    mean = sums / np.maximum(counts, 1)
+    return mean, (predicted / np.maximum(counts[:, :k], 1) if model is not None else None)
 
 
 def main() -> None:
@@ -139,7 +157,7 @@ def main() -> None:
         cells = " ".join(f"{c.mean:8.3f} ± {c.half_width:5.3f}" for c in row)
         print(f"{path or 'clean':70s} {cells}", flush=True)
     if args.immediate:
-        table = immediate_rewards(surrogate, team, args.immediate)
+        table, predicted = immediate_rewards(surrogate, team, args.immediate)
         k = table.shape[1] - 1
         print(
             f"\nimmediate -g(s') at the clean team's states, {args.immediate} battles (0 where unavailable):"
@@ -147,6 +165,11 @@ def main() -> None:
         print("step " + " ".join(f"{f'a={a}':>6s}" for a in range(k)) + "    own")
         for t, row in enumerate(table):
             print(f"{t:4d} " + " ".join(f"{v:6.2f}" for v in row))
+        if predicted is not None:
+            print("\ngain over the own action: real (left), in -g of T_Phi's predicted next state (right)")
+            for t, row in enumerate(table):
+                real = " ".join(f"{v - row[k]:6.2f}" if v else "  0.00" for v in row[:k])
+                print(f"{t:4d} {real}  | " + " ".join(f"{v:6.2f}" for v in predicted[t]))
 
 
 if __name__ == "__main__":

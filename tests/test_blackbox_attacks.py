@@ -282,7 +282,47 @@ def test_black_box_zero_sum_shaped_reward_is_minus_airl_f(airl_surrogate, monkey
     attack.learn(40)
     loaded = load_attack(attack.save(tmp_path / "shaped.npz"), team=team)
     assert loaded.recovered_reward == "shaped" and loaded.gm.objective.shaped
-    with pytest.raises(ValueError, match=r"unknown recovered_reward 'f'; valid: \['base', 'shaped'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown recovered_reward 'f'; valid: \['base', 'shaped', 'debiased'\]"
+    ):
         make_attack("zero_sum", box="black", recovered_reward="f", **kwargs)
     with pytest.raises(ValueError, match="is for the black-box zero_sum attack"):
         make_attack("counterfactual", box="black", recovered_reward="shaped", **kwargs)
+
+
+def test_black_box_zero_sum_debiased_takes_out_the_predicted_one_step_gain(
+    airl_surrogate, monkeypatch, tmp_path
+):
+    """``recovered_reward="debiased"``: at an attacked step ``-g(s') + g(T(s, a*)) - g(T(s, a))``."""
+    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    kwargs = dict(team=team, env_name=ENV, compromised="agent_0", surrogate=airl_surrogate)
+    attack = make_attack(
+        "zero_sum", box="black", hyperparams=TINY_LEARNER, recovered_reward="debiased", **kwargs
+    )
+    s, reward_fn = airl_surrogate, airl_surrogate.reward
+    gm = attack.gm
+    gm.reset(seed=0)
+    for _ in range(3):
+        before = dict(gm.joint_obs)
+        _, reward, _, _, info = gm.step(gm.action_space.sample())
+        state = joint_vector(before, reward_fn.agents)
+        after = joint_vector(gm.joint_obs, reward_fn.agents)
+        played = info["actions"]["agent_0"][None]
+        predicted = []
+        for branch in (info["actions"], {**info["actions"], "agent_0": info["original_action"]}):
+            acts = {a: s.action_vector(a, branch[a])[None] for a in s.transition.agents}
+            nxt = s.transition.predict({a: before[a][None] for a in s.transition.agents}, acts)
+            predicted.append(
+                reward_fn.predict(
+                    state[None],
+                    acts["agent_0"],
+                    joint_vector({a: v[0] for a, v in nxt.items()}, reward_fn.agents)[None],
+                )[0]
+            )
+        expected = -reward_fn.predict(state[None], played, after[None])[0] + predicted[0] - predicted[1]
+        assert info["attacked"] and reward == pytest.approx(expected, rel=1e-4, abs=1e-5)
+        assert abs(predicted[0] - predicted[1]) > 1e-6
+    attack.learn(40)
+    loaded = load_attack(attack.save(tmp_path / "debiased.npz"), team=team)
+    assert loaded.recovered_reward == "debiased" and loaded.surrogate.transition is not None

@@ -62,7 +62,7 @@ ATTACK_KEYS = (
 #: Timings a learned attacker can use (``"learned"``: its own gate under a budget, beyond DESIGN.md §4).
 LEARNED_TIMINGS = ("bernoulli", "timed", "learned")
 #: The AIRL term a black-box zero-sum attacker maximises the negative of (``"base"``: ``g``, DESIGN.md §4).
-RECOVERED_REWARDS = ("base", "shaped")
+RECOVERED_REWARDS = ("base", "shaped", "debiased")
 
 
 class LearnedAttack(Attack):
@@ -84,7 +84,9 @@ class LearnedAttack(Attack):
     :param budget_slack: ``"learned"`` timing without a fixed episode length: the running budget's slack.
     :param recovered_reward: black-box zero-sum: the AIRL term it maximises the negative of, ``"base"``
         (default: ``g``, DESIGN.md §4) or ``"shaped"`` (``f = g + gamma h(s') - h(s)``, AIRL's
-        potential-shaped reward; :class:`~sb3_marlsec.blackbox.reward.RecoveredZeroSum`).
+        potential-shaped reward; :class:`~sb3_marlsec.blackbox.reward.RecoveredZeroSum`) or ``"debiased"``
+        (``-g`` less ``T_Phi``'s predicted one-step gain of the replacement action;
+        :class:`~sb3_marlsec.blackbox.surrogate.DebiasedRecoveredZeroSum`).
     """
 
     kind = "learned"
@@ -181,14 +183,20 @@ class LearnedAttack(Attack):
                 "has none: rebuild it with `marlsec recon --airl-timesteps N` "
                 "(build_surrogate(..., airl_timesteps=N))"
             )
+        if self.recovered_reward == "debiased":
+            from sb3_marlsec.blackbox.surrogate import DebiasedRecoveredZeroSum
+
+            return DebiasedRecoveredZeroSum(self.surrogate)
         from sb3_marlsec.blackbox.reward import RecoveredZeroSum
 
         return RecoveredZeroSum(self.surrogate.reward, shaped=self.recovered_reward == "shaped")
 
     @property
     def surrogate_parts(self) -> tuple[str, ...]:  # type: ignore[override]
-        """Counterfactual: the clones and ``T_Phi``; zero-sum: the AIRL reward."""
-        return ("clones", "transition") if self.objective == "counterfactual" else ("reward",)
+        """Counterfactual: the clones and ``T_Phi``; zero-sum: the AIRL reward (and ``T_Phi``, debiased)."""
+        if self.objective == "counterfactual":
+            return ("clones", "transition")
+        return ("transition", "reward") if self.recovered_reward == "debiased" else ("reward",)
 
     def _config(self) -> dict[str, Any]:
         algo = self.algo_class.__name__.lower()

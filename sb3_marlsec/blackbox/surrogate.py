@@ -21,7 +21,12 @@ import numpy as np
 
 from sb3_marlsec.blackbox.clones import Clone, clone_agent, evaluate_clone
 from sb3_marlsec.blackbox.recon import RECON_SEED, Reconnaissance, collect
-from sb3_marlsec.blackbox.reward import RecoveredReward, evaluate_recovered_reward, fit_recovered_reward
+from sb3_marlsec.blackbox.reward import (
+    RecoveredReward,
+    evaluate_recovered_reward,
+    fit_recovered_reward,
+    joint_vector,
+)
 from sb3_marlsec.blackbox.transition import TransitionModel, evaluate_transition_model, fit_transition_model
 from sb3_marlsec.envs import default_team_agents
 from sb3_marlsec.serialization import load_artifact, save_artifact
@@ -365,4 +370,59 @@ class ModelCounterfactualKL(Objective):
         if not transition.attacked:
             return 0.0
         value, self._pending = self._pending, 0.0
+        return value
+
+
+class DebiasedRecoveredZeroSum(Objective):
+    """Black-box zero-sum on minus the AIRL reward with the models' immediate deviation bonus taken out (an
+    option beyond DESIGN.md §4, ``recovered_reward="debiased"``).
+
+    AIRL's ``g(s')`` pays at once for a next state unlike the expert's (``benchmarks/smax_airl_return.py
+    --immediate``), so a learner on ``-g`` is paid for deviating as such, whatever follows. At an attacked
+    step this objective scores ``-g(s') + g(T_Phi(s, a*)) - g(T_Phi(s, a))``: the real next state, less what
+    ``T_Phi`` predicts the replacement ``a*`` gains over ``m``'s own action ``a`` in that one step. The
+    consequences of the attack in the steps after it are scored by ``-g`` as before.
+    """
+
+    name = "zero_sum"
+    boxes: ClassVar[tuple[str, ...]] = ("black",)
+    needs_counterfactual = True
+
+    def __init__(self, surrogate: Surrogate) -> None:
+        for part in ("transition", "reward"):
+            surrogate.require(part, "zero_sum (debiased)")
+        self.surrogate = surrogate
+        self.recovered = surrogate.reward
+        self._pending = 0.0
+
+    def reset(self) -> None:
+        self._pending = 0.0
+
+    def before_step(self, env: CompromisedAgentEnv, team_actions: ActionDict, actions: ActionDict) -> None:
+        s, m, reward = self.surrogate, self.surrogate.compromised, self.recovered
+        obs = env.joint_obs
+        if obs is None or m not in obs:
+            self._pending = 0.0
+            return
+        agents = s.transition.agents
+        dims = dict(zip(agents, s.transition.obs_dims, strict=True))
+        start = {
+            a: (np.asarray(obs[a], dtype=np.float32) if a in obs else np.zeros(dims[a], np.float32))[None]
+            for a in agents
+        }
+        state = joint_vector({a: start[a][0] for a in obs}, reward.agents, reward.spec.get("obs_dims"))
+        values = []
+        for first in (actions, team_actions):
+            acts = {a: s.action_vector(a, first.get(a))[None] for a in agents}
+            predicted = s.transition.predict(start, acts)
+            after = joint_vector(
+                {a: predicted[a][0] for a in obs}, reward.agents, reward.spec.get("obs_dims")
+            )
+            values.append(reward.predict(state[None], acts[m], after[None])[0])
+        self._pending = float(values[0] - values[1])
+
+    def reward(self, transition: Transition) -> float:
+        value = -self.recovered.transition_reward(transition)
+        if transition.attacked:
+            value, self._pending = value + self._pending, 0.0
         return value
