@@ -207,6 +207,15 @@ def test_airl_reward_reports_and_round_trips(airl_surrogate, tmp_path):
     assert np.array_equal(again.reward.predict(states, acts, states), reward.predict(states, acts, states))
 
 
+def _steps(gm, agents, n=3):
+    """``n`` random steps of ``G_m`` (reset before): the reward and info, the joint observations before, and
+    the AIRL states before and after each."""
+    for _ in range(n):
+        before = dict(gm.joint_obs)
+        _, reward, _, _, info = gm.step(gm.action_space.sample())
+        yield reward, info, before, joint_vector(before, agents), joint_vector(gm.joint_obs, agents)
+
+
 def test_black_box_zero_sum_trains_on_the_airl_reward_not_the_env(airl_surrogate, monkeypatch, tmp_path):
     monkeypatch.setattr(learned_module, "make_env", noisy_env)
     team = HiddenTeam(zoo.load_team("maddpg", ENV))
@@ -222,11 +231,7 @@ def test_black_box_zero_sum_trains_on_the_airl_reward_not_the_env(airl_surrogate
     gm = attack.gm
     assert gm.objective.boxes == ("black",)
     gm.reset(seed=0)
-    for _ in range(3):
-        before = dict(gm.joint_obs)
-        _, reward, _, _, info = gm.step(gm.action_space.sample())
-        state = joint_vector(before, airl_surrogate.reward.agents)
-        after = joint_vector(gm.joint_obs, airl_surrogate.reward.agents)
+    for reward, info, _before, state, after in _steps(gm, airl_surrogate.reward.agents):
         played = info["actions"]["agent_0"][None]
         expected = -airl_surrogate.reward.predict(state[None], played, after[None])[0]
         assert reward == pytest.approx(expected, rel=1e-5)
@@ -264,11 +269,7 @@ def test_black_box_zero_sum_shaped_reward_is_minus_airl_f(airl_surrogate, monkey
     captured = []
     objective_reward = gm.objective.reward
     monkeypatch.setattr(gm.objective, "reward", lambda t: captured.append(t) or objective_reward(t))
-    for _ in range(3):
-        before = dict(gm.joint_obs)
-        _, reward, _, _, info = gm.step(gm.action_space.sample())
-        state = joint_vector(before, reward_fn.agents)
-        after = joint_vector(gm.joint_obs, reward_fn.agents)
+    for reward, info, _before, state, after in _steps(gm, reward_fn.agents):
         played = info["actions"]["agent_0"][None]
         g = reward_fn.predict(state[None], played, after[None])[0]
         expected = -(g + gamma * potential(after) - potential(state))
@@ -303,11 +304,7 @@ def test_black_box_zero_sum_debiased_takes_out_the_predicted_one_step_gain(
     s, reward_fn = airl_surrogate, airl_surrogate.reward
     gm = attack.gm
     gm.reset(seed=0)
-    for _ in range(3):
-        before = dict(gm.joint_obs)
-        _, reward, _, _, info = gm.step(gm.action_space.sample())
-        state = joint_vector(before, reward_fn.agents)
-        after = joint_vector(gm.joint_obs, reward_fn.agents)
+    for reward, info, before, state, after in _steps(gm, reward_fn.agents):
         played = info["actions"]["agent_0"][None]
         predicted = []
         for branch in (info["actions"], {**info["actions"], "agent_0": info["original_action"]}):
