@@ -323,3 +323,34 @@ def test_black_box_zero_sum_debiased_takes_out_the_predicted_one_step_gain(
     attack.learn(40)
     loaded = load_attack(attack.save(tmp_path / "debiased.npz"), team=team)
     assert loaded.recovered_reward == "debiased" and loaded.surrogate.transition is not None
+
+
+def test_airl_state_can_leave_out_the_compromised_agent(monkeypatch):
+    """``exclude_compromised``: g's state is the teammates' observations only, and the attack reads it so."""
+    for module in (recon_module, reward_module):
+        monkeypatch.setattr(module, "make_env", noisy_env)
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    surrogate = build_surrogate(
+        ENV,
+        team,
+        "agent_0",
+        n_episodes=10,
+        heldout_episodes=2,
+        bc_epochs=1,
+        transition_epochs=1,
+        transition_arch=(16,),
+        airl_timesteps=128,
+        airl_config={**TINY_AIRL, "exclude_compromised": True},
+        reward_eval_episodes=1,
+    )
+    reward_fn = surrogate.reward
+    assert reward_fn.agents == ("agent_1", "agent_2") and reward_fn.spec["obs_dim"] == 36
+    assert reward_fn.report["airl_config"]["exclude_compromised"] is True
+    attack = make_attack(
+        "zero_sum", team=team, env_name=ENV, compromised="agent_0", box="black", surrogate=surrogate
+    )
+    gm = attack.gm
+    gm.reset(seed=0)
+    for reward, info, _before, state, after in _steps(gm, reward_fn.agents, n=2):
+        played = info["actions"]["agent_0"][None]
+        assert reward == pytest.approx(-reward_fn.predict(state[None], played, after[None])[0], rel=1e-5)

@@ -63,6 +63,9 @@ AIRL_DEFAULTS: dict[str, Any] = {
     "use_state": False,
     "use_action": False,
     "use_next_state": True,
+    # True: the state leaves out m's own observation (its teammates' still show m), so g cannot pay m
+    # for its own features alone
+    "exclude_compromised": False,
     "ppo": {"n_steps": 256, "batch_size": 256, "n_epochs": 5, "learning_rate": 3e-4, "ent_coef": 0.0},
 }
 
@@ -99,7 +102,12 @@ class GeneratorEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(
-        self, env_name: str, team: Team, compromised: AgentID, env_kwargs: dict[str, Any] | None = None
+        self,
+        env_name: str,
+        team: Team,
+        compromised: AgentID,
+        env_kwargs: dict[str, Any] | None = None,
+        exclude_compromised: bool = False,
     ) -> None:
         kwargs = dict(env_kwargs or {})
         probe = make_env(env_name, **kwargs)
@@ -114,6 +122,8 @@ class GeneratorEnv(gym.Env):
         self.agents = tuple(self.env.possible_agents)
         if compromised not in self.agents:
             raise ValueError(f"unknown compromised agent {compromised!r}; valid: {list(self.agents)}")
+        if exclude_compromised:  # the state's agents
+            self.agents = tuple(a for a in self.agents if a != compromised)
         self.obs_dims = [int(np.prod(self.env.observation_space(a).shape)) for a in self.agents]
         self.observation_space = spaces.Box(-np.inf, np.inf, (sum(self.obs_dims),), np.float32)
         self.action_space: spaces.Space
@@ -270,12 +280,17 @@ class RecoveredReward:
 
 
 def demonstrations(
-    recon: Reconnaissance, compromised: AgentID, low: np.ndarray, high: np.ndarray
+    recon: Reconnaissance,
+    compromised: AgentID,
+    low: np.ndarray,
+    high: np.ndarray,
+    agents: Sequence[AgentID] | None = None,
 ) -> list[Trajectory]:
     """``m``'s clean behaviour as AIRL's expert: states = every agent's observation, actions = ``a_m`` (on
     the generator's ``Box(-1, 1)``; ``low``/``high`` are the env's bounds; None for a discrete action: its
-    index), up to ``m``'s last action."""
-    states = np.concatenate([recon.obs[a] for a in recon.agents], axis=-1).astype(np.float32)
+    index), up to ``m``'s last action; ``agents``: whose observations make the state (default every agent)."""
+    agents = recon.agents if agents is None else agents
+    states = np.concatenate([recon.obs[a] for a in agents], axis=-1).astype(np.float32)
     if recon.discrete:
         acts = recon.acts[compromised].argmax(axis=-1).astype(np.int64)
     else:
@@ -323,7 +338,9 @@ def fit_recovered_reward(
     def make(i: int) -> Any:
         def thunk() -> GeneratorEnv:
             own = team if i == 0 else copy.deepcopy(team)  # a recurrent team keeps one state per episode
-            env = GeneratorEnv(recon.env_name, own, compromised, dict(recon.env_kwargs))
+            env = GeneratorEnv(
+                recon.env_name, own, compromised, dict(recon.env_kwargs), bool(cfg["exclude_compromised"])
+            )
             env.reset(seed=seed * 1_000 + i)
             return env
 
@@ -349,7 +366,7 @@ def fit_recovered_reward(
     gen = PPO("MlpPolicy", venv, gamma=spec["gamma"], seed=seed, verbose=0, **ppo_cfg)
     with tempfile.TemporaryDirectory() as log_dir:
         trainer = AIRL(
-            demonstrations=demonstrations(recon, compromised, low, high),
+            demonstrations=demonstrations(recon, compromised, low, high, first.agents),
             demo_batch_size=int(cfg["demo_batch_size"]),
             gen_replay_buffer_capacity=int(cfg["gen_replay_buffer_capacity"]),
             n_disc_updates_per_round=int(cfg["n_disc_updates_per_round"]),
@@ -365,7 +382,7 @@ def fit_recovered_reward(
     report["airl_config"] = {**{k: v for k, v in cfg.items() if k != "ppo"}, "ppo": ppo_cfg}
     report["airl_config"]["reward_hid_sizes"] = list(cfg["reward_hid_sizes"])
     report["airl_config"]["potential_hid_sizes"] = list(cfg["potential_hid_sizes"])
-    return RecoveredReward(compromised, tuple(recon.agents), net, spec, report)
+    return RecoveredReward(compromised, tuple(first.agents), net, spec, report)
 
 
 def _pearson(x: np.ndarray, y: np.ndarray) -> float:
