@@ -162,6 +162,23 @@ def noisy_env(name, **kwargs):
     return NoisyRewards(make_env(name, **kwargs))
 
 
+def tiny_airl_surrogate(team, *, n_episodes, heldout_episodes, airl_timesteps, exclude_compromised=False):
+    """A tiny surrogate of ``agent_0`` on spread with an AIRL reward (call with noisy env rewards)."""
+    return build_surrogate(
+        ENV,
+        team,
+        "agent_0",
+        n_episodes=n_episodes,
+        heldout_episodes=heldout_episodes,
+        bc_epochs=1,
+        transition_epochs=1,
+        transition_arch=(16,),
+        airl_timesteps=airl_timesteps,
+        airl_config={**TINY_AIRL, "exclude_compromised": exclude_compromised},
+        reward_eval_episodes=2,
+    )
+
+
 @pytest.fixture(scope="module")
 def airl_surrogate():
     """A surrogate with an AIRL reward, built from an env whose rewards are noise and hidden victims."""
@@ -169,19 +186,7 @@ def airl_surrogate():
     with pytest.MonkeyPatch.context() as mp:
         for module in (recon_module, reward_module):
             mp.setattr(module, "make_env", noisy_env)
-        return build_surrogate(
-            ENV,
-            team,
-            "agent_0",
-            n_episodes=20,
-            heldout_episodes=5,
-            bc_epochs=1,
-            transition_epochs=1,
-            transition_arch=(16,),
-            airl_timesteps=256,
-            airl_config=TINY_AIRL,
-            reward_eval_episodes=2,
-        )
+        return tiny_airl_surrogate(team, n_episodes=20, heldout_episodes=5, airl_timesteps=256)
 
 
 def test_generator_env_passes_sb3_check_env():
@@ -330,18 +335,8 @@ def test_airl_state_can_leave_out_the_compromised_agent(monkeypatch):
     for module in (recon_module, reward_module):
         monkeypatch.setattr(module, "make_env", noisy_env)
     team = HiddenTeam(zoo.load_team("maddpg", ENV))
-    surrogate = build_surrogate(
-        ENV,
-        team,
-        "agent_0",
-        n_episodes=10,
-        heldout_episodes=2,
-        bc_epochs=1,
-        transition_epochs=1,
-        transition_arch=(16,),
-        airl_timesteps=128,
-        airl_config={**TINY_AIRL, "exclude_compromised": True},
-        reward_eval_episodes=1,
+    surrogate = tiny_airl_surrogate(
+        team, n_episodes=10, heldout_episodes=2, airl_timesteps=128, exclude_compromised=True
     )
     reward_fn = surrogate.reward
     assert reward_fn.agents == ("agent_1", "agent_2") and reward_fn.spec["obs_dim"] == 36
