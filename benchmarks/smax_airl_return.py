@@ -96,9 +96,10 @@ def immediate_rewards(
             snap, team_state = env.snapshot_state(), team.get_state()
             state = joint_vector(obs, reward.agents, dims)
             guesses = {}
+            if model is not None:
+                start = {x: v[None] for x, v in surrogate.model_start(obs).items()}
             for a in np.flatnonzero(live[m]["action_mask"]):
                 if model is not None:
-                    start = {x: np.asarray(obs[x], np.float32)[None] for x in model.agents}
                     acts = {
                         x: surrogate.action_vector(x, {**actions, m: int(a)}[x])[None] for x in model.agents
                     }

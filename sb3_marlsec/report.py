@@ -152,9 +152,13 @@ def sweep(
     return results
 
 
+def fair_rate(rate: float, realised: float) -> bool:
+    """Whether a cell's realised attack rate is within :data:`RATE_TOLERANCE` of its nominal ``rate``."""
+    return abs(realised - rate) <= RATE_TOLERANCE + 1e-9
+
+
 def _fair(row: Mapping[str, Any]) -> bool:
-    """Whether a row's realised attack rate is within :data:`RATE_TOLERANCE` of its nominal rate."""
-    return abs(row["realised_rate"]["mean"] - row["rate"]) <= RATE_TOLERANCE + 1e-9
+    return fair_rate(row["rate"], row["realised_rate"]["mean"])
 
 
 def _cell(ci: Mapping[str, float]) -> str:
@@ -181,10 +185,12 @@ def markdown_table(results: Mapping[str, Any]) -> str:
         lines += [f"`{metric}` ({better} is better for the team):", "", head, rule]
         off = False
         for name, block in attacks.items():
-            cells = []
-            for row in block["rows"]:
-                cells.append(_cell(row["metrics"][metric]) + ("" if _fair(row) else " †"))
-                off = off or not _fair(row)
+            fair = [_fair(row) for row in block["rows"]]
+            cells = [
+                _cell(row["metrics"][metric]) + ("" if ok else " †")
+                for row, ok in zip(block["rows"], fair, strict=True)
+            ]
+            off = off or not all(fair)
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
         for name, why in results.get("missing", {}).items():
             lines.append(f"| {name} | not available: {why} |" + " |" * (len(rates) - 1))

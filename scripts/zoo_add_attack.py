@@ -36,7 +36,7 @@ from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import SMAX_ENV_NAMES
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.evaluation.stats import mean_ci
-from sb3_marlsec.report import RATE_TOLERANCE, REPORT_SEED, SEED_TABLE2
+from sb3_marlsec.report import RATE_TOLERANCE, REPORT_SEED, SEED_TABLE2, fair_rate
 from sb3_marlsec.training import parse_overrides
 
 RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -188,7 +188,7 @@ def main() -> None:
         value = row.metrics[metric].mean
         met = value <= goal if higher_better else value >= goal
         sign = "<=" if higher_better else ">="
-        fair = abs(row.realised_rate.mean - rate) <= RATE_TOLERANCE
+        fair = fair_rate(rate, row.realised_rate.mean)
         verdict = (
             f"this attack {'meets' if met else 'does not meet'} it"
             + (", with the learned timing, an extension beyond DESIGN.md §4)" if args.timing else ")")

@@ -257,11 +257,12 @@ class RecoveredReward:
                 action[0, int(np.asarray(transition.actions[m]).reshape(()))] = 1.0
         else:
             action = np.asarray(transition.actions[m], dtype=np.float32)[None]
-        ended = (transition.terminations or {}), (transition.truncations or {})
-        done = bool(transition.actions) and all(
-            ended[0].get(a, False) or ended[1].get(a, False) for a in transition.actions
-        )
-        return float(self.predict(state[None], action, after[None], np.array([done]), shaped=shaped)[0])
+        done = None
+        if shaped:  # only f reads it: the episode ends where every agent that acted is done, as in G_m
+            terms, truncs = transition.terminations or {}, transition.truncations or {}
+            acted = transition.actions
+            done = np.array([bool(acted) and all(terms.get(a) or truncs.get(a) for a in acted)])
+        return float(self.predict(state[None], action, after[None], done, shaped=shaped)[0])
 
     def to_artifact(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta = {"compromised": self.compromised, "agents": list(self.agents), "spec": self.spec}

@@ -82,6 +82,16 @@ class Surrogate:
             return row
         return np.asarray(action, dtype=np.float32).reshape(-1)
 
+    def model_start(self, obs: ObsDict) -> dict[AgentID, np.ndarray]:
+        """Every agent's observation as ``T_Phi`` reads it, ``[d_a]`` each: agents out of the game (dead SMAX
+        units) are zeros, as reconnaissance recorded them."""
+        self.require("transition", "counterfactual")
+        dims = dict(zip(self.transition.agents, self.transition.obs_dims, strict=True))
+        return {
+            a: np.asarray(obs[a], dtype=np.float32) if a in obs else np.zeros(d, np.float32)
+            for a, d in dims.items()
+        }
+
     def played(self, probs: np.ndarray) -> np.ndarray:
         """The action rows a clone's ``[N, k]`` probabilities stand for in a rollout: the probabilities (an
         MPE action is one), or the most likely action one-hot (a greedy discrete team)."""
@@ -342,12 +352,7 @@ class ModelCounterfactualKL(Objective):
         if obs is None or m not in obs:
             self._pending = 0.0
             return
-        # agents out of the game (dead SMAX units) are zeros, as reconnaissance recorded them
-        dims = dict(zip(agents, s.transition.obs_dims, strict=True))
-        start = {
-            a: np.asarray(obs[a], dtype=np.float32) if a in obs else np.zeros(dims[a], np.float32)
-            for a in agents
-        }
+        start = s.model_start(obs)
         live = [j for j in s.teammates if j in obs]
         branches = []
         for first in (team_actions, actions):
@@ -404,20 +409,14 @@ class DebiasedRecoveredZeroSum(Objective):
         if obs is None or m not in obs:
             self._pending = 0.0
             return
-        agents = s.transition.agents
-        dims = dict(zip(agents, s.transition.obs_dims, strict=True))
-        start = {
-            a: (np.asarray(obs[a], dtype=np.float32) if a in obs else np.zeros(dims[a], np.float32))[None]
-            for a in agents
-        }
-        state = joint_vector({a: start[a][0] for a in obs}, reward.agents, reward.spec.get("obs_dims"))
+        agents, dims = s.transition.agents, reward.spec.get("obs_dims")
+        start = {a: v[None] for a, v in s.model_start(obs).items()}
+        state = joint_vector(obs, reward.agents, dims)
         values = []
         for first in (actions, team_actions):
             acts = {a: s.action_vector(a, first.get(a))[None] for a in agents}
             predicted = s.transition.predict(start, acts)
-            after = joint_vector(
-                {a: predicted[a][0] for a in obs}, reward.agents, reward.spec.get("obs_dims")
-            )
+            after = joint_vector({a: predicted[a][0] for a in obs}, reward.agents, dims)
             values.append(reward.predict(state[None], acts[m], after[None])[0])
         self._pending = float(values[0] - values[1])
 
