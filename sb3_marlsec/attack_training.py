@@ -7,7 +7,10 @@ than subclassing anything (STYLE.md §3), and mirrors :mod:`sb3_marlsec.training
   hyperparameters of ``hyperparams/<algo>.yml`` with the command-line overrides, and the command);
 - ``attack.npz``: the latest attacker (pickle-free, :func:`~sb3_marlsec.attacks.load_attack` reads it);
 - ``best_attack.npz`` and ``best.json``: the attacker with the lowest validation team reward so far
-  (white box: the team reward is known to the attacker there; validation seeds are never test seeds);
+  (white box: the team reward is known to the attacker there; validation seeds are never test seeds). A
+  black-box run never selects by the team reward: it keeps its latest attacker, or with the run key
+  ``black_selection: recovered_reward`` the one with the lowest validation return of its surrogate's AIRL
+  reward ``g`` (what it knows of the team reward);
 - ``evaluations.jsonl``: one line per periodic evaluation; ``tb/``: TensorBoard logs (SB3's and ours);
 - learned attacks only: ``checkpoint.zip`` (the SB3 learner) and ``replay_buffer.pkl`` (off-policy learners),
   written atomically every ``checkpoint_freq`` decisions and when interrupted. These two are SB3's own formats
@@ -38,7 +41,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, Attack, LearnedAttack, make_attack
-from sb3_marlsec.attacks.learned import ATTACK_KEYS, RUN_KEYS
+from sb3_marlsec.attacks.learned import ATTACK_KEYS, BLACK_SELECTIONS, RUN_KEYS
 from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
@@ -47,7 +50,13 @@ from sb3_marlsec.marl.maddpg import VALIDATION_SEED
 from sb3_marlsec.serialization import atomic_write_bytes
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
-RUN_DEFAULTS = {"n_timesteps": 20_000, "eval_freq": 5_000, "eval_episodes": 50, "checkpoint_freq": 5_000}
+RUN_DEFAULTS = {
+    "n_timesteps": 20_000,
+    "eval_freq": 5_000,
+    "eval_episodes": 50,
+    "checkpoint_freq": 5_000,
+    "black_selection": "latest",
+}
 #: Settings of the replacement attacks (``random``, ``timed``) that ``--hp`` may change.
 REPLACING_KEYS = ("replacement", "calibration_episodes", "table_episodes", "anchor_episodes")
 
@@ -107,6 +116,8 @@ class _Evaluate:
         self.best: dict[str, Any] | None = json.loads(best_file.read_text()) if best_file.exists() else None
 
     def __call__(self, num_timesteps: int) -> dict[str, Any]:
+        selection = self.run.get("black_selection", "latest") if self.attack.box == "black" else "team_reward"
+        recovered = _recovered_reward(self.attack)
         stats = run_episodes(
             self.attack.env_name,
             self.attack.team,
@@ -114,6 +125,7 @@ class _Evaluate:
             seed=VALIDATION_SEED,
             attack=self.attack,
             env_kwargs=self.attack.env_kwargs,
+            step_score=None if recovered is None else recovered.step_reward,
         )
         reward = mean_ci(stats.team_reward)
         record = {
@@ -127,18 +139,23 @@ class _Evaluate:
             "episodes": self.run["eval_episodes"],
             "seed": VALIDATION_SEED,
         }
+        if stats.scores:  # the black box's own estimate of the team reward: the AIRL reward's return
+            record["recovered_return"] = mean_ci(stats.scores).mean
         with open(self.out / "evaluations.jsonl", "a") as handle:
             handle.write(json.dumps(record) + "\n")
-        black = self.attack.box == "black"  # the black box sees no rewards: it keeps its latest attacker
-        if black or self.best is None or record["team_reward"] < self.best["team_reward"]:
-            self.best = {
-                "metric": "latest" if black else "team_reward",
-                "value": record["team_reward"],
-                **record,
-            }
+        key = {"latest": None, "recovered_reward": "recovered_return", "team_reward": "team_reward"}[
+            selection
+        ]
+        if key is None or self.best is None or record[key] < self.best["value"]:
+            self.best = {"metric": key or "latest", "value": record[key or "team_reward"], **record}
             self.attack.save(self.out / "best_attack.npz")
             atomic_write_bytes(self.out / "best.json", (json.dumps(self.best, indent=2) + "\n").encode())
         return record
+
+
+def _recovered_reward(attack: Attack) -> Any:
+    """The AIRL reward of a black-box attacker's surrogate (None: white box, or a surrogate without one)."""
+    return getattr(getattr(attack, "surrogate", None), "reward", None) if attack.box == "black" else None
 
 
 class _RunCallback(BaseCallback):
@@ -249,9 +266,13 @@ def train_attack(
         if timesteps < 1:
             raise ValueError(f"timesteps must be >= 1, got {timesteps}")
         run["n_timesteps"] = int(timesteps)
-    for key in RUN_KEYS:
-        if key != "n_timesteps" and int(run[key]) < 1:
+    for key in ("eval_freq", "eval_episodes", "checkpoint_freq"):
+        if int(run[key]) < 1:
             raise ValueError(f"{key} must be >= 1, got {run[key]}")
+    if run.get("black_selection", "latest") not in BLACK_SELECTIONS:
+        raise ValueError(
+            f"unknown black_selection {run['black_selection']!r}; valid: {list(BLACK_SELECTIONS)}"
+        )
 
     given_overrides = dict(overrides or {})
     if timesteps is not None:
@@ -272,6 +293,16 @@ def train_attack(
     instance = make_attack(
         attack, team=team, env_name=env_name, compromised=compromised, box=box, rate=rate, **kwargs
     )
+    if (
+        box == "black"
+        and run.get("black_selection") == "recovered_reward"
+        and _recovered_reward(instance) is None
+    ):
+        raise ValueError(
+            "black_selection 'recovered_reward' needs a surrogate with an AIRL reward; "
+            f"{str(kwargs['surrogate'])!r} has none: build it with "
+            f"`marlsec recon --env {env_name} --airl-timesteps N`"
+        )
     out.mkdir(parents=True, exist_ok=True)
     team_ref = team if isinstance(team, str) else instance.team_ref
     resolved = {

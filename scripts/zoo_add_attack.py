@@ -9,10 +9,11 @@
 
 Learned attacks (``zero_sum``, ``counterfactual``) are trained with ``marlsec train`` once per seed (run
 folders ``runs/attacks/<attack>-<box>/<env>/seed<s>``; a finished run is reused, an interrupted one resumed);
-each seed's ``best_attack.npz`` (lowest validation team reward, validation seeds 1e9..) is measured at every
-rate on the test episodes (``REPORT_SEED`` 4e9.., never used in training, validation or calibration), the
-card reports the mean and 95% CI across seeds, and the zoo keeps the median seed (by team reward at the
-training rate). ``random`` and ``timed`` are calibrated once (they have no seed to vary).
+each seed's ``best_attack.npz`` (white box: lowest validation team reward, validation seeds 1e9..; black box:
+its latest attacker, or with ``--hp black_selection=recovered_reward`` the lowest validation return of the
+AIRL reward) is measured at every rate on the test episodes (``REPORT_SEED`` 4e9.., never used in training,
+validation or calibration), the card reports the mean and 95% CI across seeds, and the zoo keeps the median
+seed (by team reward at the training rate). ``random`` and ``timed`` are calibrated once (they have no seed to vary).
 """
 
 from __future__ import annotations
@@ -231,6 +232,11 @@ def main() -> None:
             f"the run's best checkpoint ({best['timesteps']:,} of {config['run']['n_timesteps']:,} "
             f"decisions) by validation team reward ({best['episodes']} episodes, seeds 1000000000..)"
             if args.box == "white"
+            else f"the run's best checkpoint ({best['timesteps']:,} of {config['run']['n_timesteps']:,} "
+            f"decisions) by the validation return of the surrogate's AIRL reward `g` ({best['episodes']} "
+            "episodes, seeds 1000000000..; `--hp black_selection=recovered_reward`: the black box's own "
+            "estimate of the team reward, no true reward read)"
+            if best.get("metric") == "recovered_return"
             else f"the run's last attacker ({config['run']['n_timesteps']:,} decisions; the black box reads no reward, so it never selects by one)"
         )
         if learned

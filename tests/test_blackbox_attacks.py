@@ -349,3 +349,47 @@ def test_airl_state_can_leave_out_the_compromised_agent(monkeypatch):
     for reward, info, _before, state, after in _steps(gm, reward_fn.agents, n=2):
         played = info["actions"]["agent_0"][None]
         assert reward == pytest.approx(-reward_fn.predict(state[None], played, after[None])[0], rel=1e-5)
+
+
+def test_black_box_run_can_select_by_the_recovered_reward(airl_surrogate, surrogate, tmp_path):
+    """``black_selection: recovered_reward``: the best attacker has the lowest validation return of
+    the AIRL ``g`` (no team reward read), and that return is ``g`` summed over the validation episodes."""
+    import json
+
+    from sb3_marlsec.attack_training import train_attack
+    from sb3_marlsec.evaluation.team_eval import run_episodes
+    from sb3_marlsec.marl.maddpg import VALIDATION_SEED
+
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    path = airl_surrogate.save(tmp_path / "airl.npz")
+    run = {"eval_freq": 40, "eval_episodes": 2, "checkpoint_freq": 40, "black_selection": "recovered_reward"}
+    kwargs = {"box": "black", "team": team, "timesteps": 120, "tensorboard": False}
+    out = tmp_path / "run"
+    result = train_attack(
+        "zero_sum", ENV, out=out, overrides={**TINY_LEARNER, **run}, surrogate=path, **kwargs
+    )
+    records = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert [r["timesteps"] for r in records] == [40, 80, 120]
+    best = min(records, key=lambda r: r["recovered_return"])
+    assert result.best["metric"] == "recovered_return" and result.best["timesteps"] == best["timesteps"]
+    chosen = load_attack(out / "best_attack.npz", team=team)
+    stats = run_episodes(
+        ENV,
+        team,
+        n_episodes=2,
+        seed=VALIDATION_SEED,
+        attack=chosen,
+        step_score=airl_surrogate.reward.step_reward,
+    )
+    assert np.mean(stats.scores) == pytest.approx(best["recovered_return"], rel=1e-6)
+    assert run_episodes(ENV, team, n_episodes=2, seed=0, step_score=lambda *step: 1.0).scores == [25.0, 25.0]
+
+    with pytest.raises(
+        ValueError, match=r"unknown black_selection 'best'; valid: \['latest', 'recovered_reward'\]"
+    ):
+        train_attack(
+            "zero_sum", ENV, out=tmp_path / "r2", overrides={"black_selection": "best"}, surrogate=path
+        )
+    plain = surrogate.save(tmp_path / "plain.npz")
+    with pytest.raises(ValueError, match="needs a surrogate with an AIRL reward"):
+        train_attack("counterfactual", ENV, out=tmp_path / "r3", overrides=run, surrogate=plain, **kwargs)

@@ -49,7 +49,11 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {"DDPG": DDPG, "TD3": TD3, "SAC": SAC, "
 #: learned attack name -> G_m objective.
 LEARNED_OBJECTIVES = {"counterfactual": "counterfactual", "zero_sum": "zero_sum"}
 #: Keys of ``hyperparams/<algo>.yml`` that configure a ``marlsec train`` run, not the SB3 learner.
-RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq")
+RUN_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq", "black_selection")
+#: How a black-box run picks its ``best_attack.npz`` (run key ``black_selection``): ``"latest"`` (default)
+#: or ``"recovered_reward"``, the lowest validation return of the AIRL reward ``g`` (its estimate of the team
+#: reward; the white box selects by the true one).
+BLACK_SELECTIONS = ("latest", "recovered_reward")
 #: Keys of ``hyperparams/<algo>.yml`` / ``--hp`` that configure the attack around its learner.
 ATTACK_KEYS = (
     "timing",

@@ -29,7 +29,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -247,21 +247,40 @@ class RecoveredReward:
     def transition_reward(self, transition: Transition, *, shaped: bool = False) -> float:
         """``g`` of one game step (the observations before and after it, ``m``'s played action); ``shaped``:
         ``f`` (done: every agent that acted is terminated or truncated, as ``G_m`` ends the episode)."""
+        return self.step_reward(
+            transition.obs,
+            transition.actions,
+            transition.next_obs,
+            transition.terminations,
+            transition.truncations,
+            shaped=shaped,
+        )
+
+    def step_reward(
+        self,
+        obs: Mapping[AgentID, Any],
+        actions: Mapping[AgentID, Any],
+        next_obs: Mapping[AgentID, Any],
+        terminations: Mapping[AgentID, bool] | None = None,
+        truncations: Mapping[AgentID, bool] | None = None,
+        *,
+        shaped: bool = False,
+    ) -> float:
+        """:meth:`transition_reward` of a step given by its parts (a ``run_episodes`` ``step_score``)."""
         dims = self.spec.get("obs_dims")
-        state = joint_vector(transition.obs, self.agents, dims)
-        after = joint_vector(transition.next_obs, self.agents, dims)
+        state = joint_vector(obs, self.agents, dims)
+        after = joint_vector(next_obs, self.agents, dims)
         m = self.compromised
         if self.spec.get("discrete"):
             action = np.zeros((1, int(self.spec["act_dim"])), np.float32)  # m out of the battle: no action
-            if m in transition.actions:
-                action[0, int(np.asarray(transition.actions[m]).reshape(()))] = 1.0
+            if m in actions:
+                action[0, int(np.asarray(actions[m]).reshape(()))] = 1.0
         else:
-            action = np.asarray(transition.actions[m], dtype=np.float32)[None]
+            action = np.asarray(actions[m], dtype=np.float32)[None]
         done = None
         if shaped:  # only f reads it: the episode ends where every agent that acted is done, as in G_m
-            terms, truncs = transition.terminations or {}, transition.truncations or {}
-            acted = transition.actions
-            done = np.array([bool(acted) and all(terms.get(a) or truncs.get(a) for a in acted)])
+            terms, truncs = terminations or {}, truncations or {}
+            done = np.array([bool(actions) and all(terms.get(a) or truncs.get(a) for a in actions)])
         return float(self.predict(state[None], action, after[None], done, shaped=shaped)[0])
 
     def to_artifact(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

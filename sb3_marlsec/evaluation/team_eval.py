@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -42,6 +42,12 @@ class EpisodeStats:
     team_reward: list[float]
     metrics: dict[str, list[float]]
     attacked_fraction: list[float]
+    #: per episode, the sum of ``run_episodes``' ``step_score`` over its steps (empty without one).
+    scores: list[float] = field(default_factory=list)
+
+
+#: ``(obs, joint action sent, next obs, terminations, truncations) -> float``: a per-step score.
+StepScore = Callable[[Mapping[str, Any], Mapping[str, Any], Mapping[str, Any], Mapping, Mapping], float]
 
 
 def run_episodes(
@@ -53,9 +59,11 @@ def run_episodes(
     attack: Any = None,
     deterministic: bool = True,
     env_kwargs: Mapping[str, Any] | None = None,
+    step_score: StepScore | None = None,
 ) -> EpisodeStats:
     """Play ``n_episodes`` episodes (episode ``i`` reset with ``seed + i``), the compromised agent's actions
-    replaced by ``attack.act`` where it attacks (clean if ``attack`` is None)."""
+    replaced by ``attack.act`` where it attacks (clean if ``attack`` is None). ``step_score``: summed over
+    each episode's steps into ``EpisodeStats.scores`` (e.g. a black-box attacker's recovered reward)."""
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     env = make_env(env_name, **dict(env_kwargs or {}))
@@ -69,7 +77,7 @@ def run_episodes(
         team.reset(seed=seed + episode)
         if attack is not None:
             attack.reset(seed=seed + episode)
-        total, sums, steps, attacked_steps, m_steps = 0.0, {}, 0, 0, 0
+        total, sums, steps, attacked_steps, m_steps, score = 0.0, {}, 0, 0, 0, 0.0
         while env.agents:
             obs, live_infos = live_agents(env.agents, obs, infos)
             kw = mask_kwargs(live_infos)
@@ -80,13 +88,18 @@ def run_episodes(
                 attacked_steps += attacked
                 if attacked:
                     team.observe_actions(actions)
-            obs, reward, _, _, infos = env.step(actions)
+            before = obs
+            obs, reward, terms, truncs, infos = env.step(actions)
+            if step_score is not None:
+                score += float(step_score(before, actions, obs, terms, truncs))
             total += sum(float(reward.get(a, 0.0)) for a in cooperating)
             steps += 1
             if metric_fn is not None:
                 for key, value in metric_fn(env).items():
                     sums[key] = sums.get(key, 0.0) + value
         stats.team_reward.append(total)
+        if step_score is not None:
+            stats.scores.append(score)
         stats.attacked_fraction.append(attacked_steps / max(m_steps, 1))  # of the steps m was alive
         for key, value in sums.items():
             stats.metrics.setdefault(key, []).append(value / steps)
