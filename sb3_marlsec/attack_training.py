@@ -40,7 +40,14 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
-from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, Attack, LearnedAttack, make_attack
+from sb3_marlsec.attacks import (
+    ATTACK_NAMES,
+    LEARNED_OBJECTIVES,
+    Attack,
+    LearnedAttack,
+    load_attack,
+    make_attack,
+)
 from sb3_marlsec.attacks.learned import ATTACK_KEYS, BLACK_SELECTIONS, RUN_KEYS
 from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
@@ -85,6 +92,7 @@ def train_command(
     team: Any,
     overrides: Mapping[str, Any],
     algo: str = "DDPG",
+    init_from: str | os.PathLike[str] | None = None,
 ) -> str:
     """The ``marlsec train`` command line that makes this run (recorded in ``config.yml`` and the cards)."""
     parts = ["marlsec", "train", "--attack", attack, "--box", box, "--env", env_name, "--seed", str(seed)]
@@ -94,6 +102,8 @@ def train_command(
         parts += ["--rate", str(rate)]
     if isinstance(team, str):
         parts += ["--team", team]
+    if init_from is not None:
+        parts += ["--init-from", str(init_from)]
     if overrides:
         parts += ["--hp", *(f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in overrides.items())]
     return " ".join(shlex.quote(part) for part in parts)
@@ -214,6 +224,7 @@ def train_attack(
     progress_bar: bool = False,
     tensorboard: bool = True,
     surrogate: str | os.PathLike[str] | None = None,
+    init_from: str | os.PathLike[str] | None = None,
 ) -> AttackRunResult:
     """Train (or calibrate, or resume) attack ``attack`` on ``env_name``; see the module docstring.
 
@@ -224,7 +235,11 @@ def train_attack(
         ``eval_freq``, ``eval_episodes``, ``checkpoint_freq``).
     :param surrogate: black box: the saved surrogate (default: ``marlsec recon``'s cache for the env and
         compromised agent). The team reward is still logged on the validation seeds, for the experimenter,
-        but a black-box run never selects by it: its ``best_attack.npz`` is its latest attacker.
+        but a black-box run never selects by it: its ``best_attack.npz`` is its latest attacker (or, with the
+        run key ``black_selection: recovered_reward``, the one its AIRL reward rates best).
+    :param init_from: learned attacks: a saved attacker whose policy the learner starts from
+        (:meth:`~sb3_marlsec.attacks.LearnedAttack.init_policy`; same algo, timing and ``G_m`` spaces). A
+        resumed run goes on from its own checkpoint.
     """
     from sb3_marlsec.demo import default_compromised, default_team
 
@@ -303,10 +318,20 @@ def train_attack(
             f"{str(kwargs['surrogate'])!r} has none: build it with "
             f"`marlsec recon --env {env_name} --airl-timesteps N`"
         )
+    if resume:
+        init_from = saved.get("init_from")
+    elif init_from is not None:
+        if not isinstance(instance, LearnedAttack):
+            raise ValueError(
+                f"init_from: {attack} is not a learned attack; valid: {list(LEARNED_OBJECTIVES)}"
+            )
+        instance.init_policy(load_attack(init_from, team=instance.team))
     out.mkdir(parents=True, exist_ok=True)
     team_ref = team if isinstance(team, str) else instance.team_ref
     resolved = {
-        "command": train_command(attack, env_name, box, seed, rate, team_ref, given_overrides, algo),
+        "command": train_command(
+            attack, env_name, box, seed, rate, team_ref, given_overrides, algo, init_from
+        ),
         "argv": sys.argv,
         "attack": attack,
         "env": env_name,
@@ -319,6 +344,7 @@ def train_attack(
         "run": run,
         "attack_kwargs": attack_kwargs,
         "surrogate": str(kwargs["surrogate"]) if "surrogate" in kwargs else None,
+        "init_from": None if init_from is None else str(init_from),
         "hyperparams": hyperparams,
     }
     if not resume:

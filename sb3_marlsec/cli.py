@@ -86,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-tensorboard", action="store_true")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
     p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
+    p.add_argument(
+        "--init-from", help="learned attacks: start from a saved attacker's policy (same G_m spaces and algo)"
+    )
 
     p = sub.add_parser(
         "recon", help="black box: reconnaissance, BC clones, the transition model and the AIRL reward"
@@ -252,6 +255,7 @@ def _train(args: argparse.Namespace) -> int:
         progress_bar=sys.stderr.isatty(),
         tensorboard=not args.no_tensorboard,
         surrogate=args.surrogate,
+        init_from=args.init_from,
     )
     print(f"{args.attack}: {result.num_timesteps} decisions in {result.wall_time:.0f} s; folder {result.out}")
     if result.best is not None:

@@ -354,3 +354,45 @@ def test_report_gives_the_learned_timing_variant_its_own_row(attack_zoo, capsys)
     args = ["evaluate", "--env", ENV, "--attack", "zero_sum", "--timing", "learned", "--rates", "0.25"]
     assert main([*args, "--episodes", "2"]) == 0
     assert "zero_sum        0.25" in capsys.readouterr().out
+
+
+def test_a_run_can_start_from_a_saved_attackers_policy(tmp_path):
+    """``init_from`` / ``--init-from``: the learner starts from another attacker's weights (same spaces)."""
+    import torch as th
+
+    from sb3_marlsec.attacks import make_attack
+
+    kwargs = {"team": TEAM, "rate": 0.25, "algo": "PPO", "tensorboard": False}
+    train_attack("zero_sum", ENV, timesteps=64, out=tmp_path / "src", overrides=TINY_GATED, **kwargs)
+    source = load_attack(tmp_path / "src" / "attack.npz")
+    hyperparams = {
+        k: v for k, v in TINY_GATED.items() if k in ("n_steps", "batch_size", "n_epochs", "policy_kwargs")
+    }
+    made = {"team": TEAM, "env_name": ENV, "compromised": "agent_0", "rate": 0.25, "algo": "PPO"}
+    made["hyperparams"] = hyperparams
+    fresh = make_attack("counterfactual", timing="learned", **made)
+    fresh.init_policy(source)
+    learner = fresh.make_learner()
+    for key, value in source.policy.state_dict().items():
+        assert th.equal(learner.policy.state_dict()[key], value), key
+    with pytest.raises(ValueError, match="timing 'learned' differs from 'bernoulli'"):
+        make_attack("counterfactual", **made).init_policy(source)
+    with pytest.raises(ValueError, match="algo 'PPO' differs from 'DDPG'"):
+        make_attack("zero_sum", team=TEAM, env_name=ENV, compromised="agent_0", timing="learned").init_policy(
+            source
+        )
+
+    out = tmp_path / "tuned"
+    init = tmp_path / "src" / "attack.npz"
+    result = train_attack(
+        "counterfactual", ENV, timesteps=64, out=out, overrides=TINY_GATED, init_from=init, **kwargs
+    )
+    config = yaml.safe_load((out / "config.yml").read_text())
+    assert config["init_from"] == str(init) and f"--init-from {init}" in config["command"]
+    assert result.num_timesteps == 64
+    with pytest.raises(RuntimeError, match="only a fresh one can start over"):
+        result.attack.init_policy(source)
+    with pytest.raises(
+        ValueError, match=r"init_from: timed is not a learned attack; valid: \['counterfactual'"
+    ):
+        train_attack("timed", ENV, team=TEAM, out=tmp_path / "t", overrides=TINY_TIMED, init_from=init)

@@ -209,15 +209,19 @@ class LearnedAttack(Attack):
         return {k: v for k, v in config.items() if k not in RUN_KEYS and k not in ATTACK_KEYS}
 
     def make_learner(self, tensorboard_log: str | None = None) -> BaseAlgorithm:
-        """The SB3 learner on ``G_m`` with this attack's hyperparameters (``hyperparams/<algo>.yml``)."""
+        """The SB3 learner on ``G_m`` with this attack's hyperparameters (``hyperparams/<algo>.yml``), its
+        policy starting from the attacker's own weights if it has any (loaded, or :meth:`init_policy`)."""
         config = self._config()
         config.pop("policy", None)
         noise = make_action_noise(config, int(np.prod(self.gm.action_space.shape)))
         if noise is not None:
             config["action_noise"] = noise
-        return self.algo_class(
+        learner = self.algo_class(
             "MlpPolicy", self.gm, seed=self.seed, verbose=0, tensorboard_log=tensorboard_log, **config
         )
+        if self.policy is not None:  # a loaded (or initialised) attacker goes on from its weights
+            learner.policy.load_state_dict(self.policy.state_dict())
+        return learner
 
     def learn(
         self,
@@ -241,8 +245,6 @@ class LearnedAttack(Attack):
         fresh = self.learner is None
         if self.learner is None:
             self.learner = self.make_learner()
-            if self.policy is not None:  # a loaded attacker goes on from its weights, not from scratch
-                self.learner.policy.load_state_dict(self.policy.state_dict())
             self.gm.reset(seed=self.seed)
         before = self.learner.num_timesteps
         try:
@@ -259,6 +261,27 @@ class LearnedAttack(Attack):
         if strategic:
             calibrate_under_attack(self, self.timing)
         return self
+
+    def init_policy(self, other: LearnedAttack) -> None:
+        """Start this (untrained) attacker from ``other``'s policy weights, e.g. a black-box zero-sum learner
+        fine-tuned from a counterfactual one. Its learner, ``G_m`` spaces and timing must match."""
+        if self.learner is not None or self.num_timesteps:
+            raise RuntimeError(
+                "init_policy: this attacker has trained already; only a fresh one can start over"
+            )
+        if not isinstance(other, LearnedAttack) or other.policy is None:
+            raise ValueError(f"init_policy needs a trained learned attacker, got {type(other).__name__}")
+        if other.algo_class is not self.algo_class:
+            raise ValueError(
+                f"init_policy: algo {other.algo_class.__name__!r} differs from {self.algo_class.__name__!r}"
+            )
+        if other.timing.name != self.timing.name:
+            raise ValueError(f"init_policy: timing {other.timing.name!r} differs from {self.timing.name!r}")
+        for space in ("observation_space", "action_space"):
+            mine, theirs = getattr(self.gm, space), getattr(other.policy, space)
+            if mine.shape != theirs.shape:
+                raise ValueError(f"init_policy: {space} {theirs.shape} differs from G_m's {mine.shape}")
+        self.policy = _frozen_copy(other.policy)
 
     def sync_policy(self) -> None:
         """Make the acting policy a frozen copy of the learner's current one (during training)."""
