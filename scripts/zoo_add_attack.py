@@ -79,6 +79,7 @@ def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
         surrogate=args.surrogate,
         algo=args.algo,
         overrides=args.overrides,
+        init_from=None if args.init_from is None else args.init_from.format(seed=seed),
     )
     return out, result.wall_time if result.wall_time else time.perf_counter() - start
 
@@ -108,6 +109,13 @@ def main() -> None:
         help="the learned-timing variant (timing=learned; zoo id <attack>-<box>-learned/<env>)",
     )
     parser.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
+    parser.add_argument(
+        "--init-from",
+        default=None,
+        metavar="TEMPLATE",
+        help="learned attacks: start each seed from a saved attacker, '{seed}' replaced by the seed "
+        "(e.g. runs/attacks/counterfactual-black/smax_3m.learned-timing/seed{seed}/best_attack.npz)",
+    )
     args = parser.parse_args()
     args.overrides = parse_overrides(args.hp)
     if args.timing is not None:
@@ -242,6 +250,17 @@ def main() -> None:
         if learned
         else f"least-likely replacement action, {'Bernoulli' if args.attack == 'random' else 'calibrated c-threshold'} timing"
     )
+    init_from, init_wall = config.get("init_from"), 0.0
+    if init_from and learned:  # the attacker it was fine-tuned from, and that run's command and wall time
+        start_run = Path(init_from).parent
+        start_config = start_run / "config.yml"
+        start_command = yaml.safe_load(start_config.read_text())["command"] if start_config.exists() else "-"
+        log = start_run / "evaluations.jsonl"
+        init_wall = json.loads(log.read_text().splitlines()[-1])["wall_time"] if log.exists() else 0.0
+        what += (
+            f"; its learner started from the policy of `{init_from}` (`--init-from`), made by `{start_command}` "
+            f"({init_wall:.0f} s)"
+        )
     recon = ""
     if attack.surrogate is not None:
         r = attack.surrogate.report
@@ -307,7 +326,7 @@ Against the zoo team `{args.team}` (frozen), compromised agent `{attack.compromi
     {run_cfg}
 - resolved hyperparameters:
     {hp}
-- training wall time: {chosen["wall"]:.0f} s on this 2-core CPU
+- training wall time: {chosen["wall"] + init_wall:.0f} s on this 2-core CPU{f" ({init_wall:.0f} s for the attacker it starts from)" if init_wall else ""}
 - test episodes: {args.episodes} per rate on seeds {REPORT_SEED}..{REPORT_SEED + args.episodes - 1} (the same
   episodes at every rate; never used in training, validation or calibration), 95% Student-t CI over episodes
 
