@@ -188,7 +188,9 @@ def main() -> None:
             + "\n".join(lines)
             + f"\n\nTraining wall time per seed: {', '.join(f'{w:.0f} s' for w in walls)} "
             f"(mean {np.mean(walls):.0f} s) on this 2-core CPU ({platform.machine()}, 1 torch thread, "
-            "another run sharing the machine).\n"
+            "another run sharing the machine)"
+            + (", each from its own `--init-from` attacker (not counted here)" if args.init_from else "")
+            + ".\n"
         )
     goals = SEED_TABLE2.get(args.env, {}).get(args.box, {})
     goal_lines = []
