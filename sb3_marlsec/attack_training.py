@@ -93,8 +93,10 @@ def train_command(
     overrides: Mapping[str, Any],
     algo: str = "DDPG",
     init_from: str | os.PathLike[str] | None = None,
+    surrogate: str | os.PathLike[str] | None = None,
 ) -> str:
-    """The ``marlsec train`` command line that makes this run (recorded in ``config.yml`` and the cards)."""
+    """The ``marlsec train`` command line that makes this run (recorded in ``config.yml`` and the cards);
+    ``surrogate``: a black-box surrogate other than ``marlsec recon``'s default cache."""
     parts = ["marlsec", "train", "--attack", attack, "--box", box, "--env", env_name, "--seed", str(seed)]
     if algo != "DDPG" and attack in LEARNED_OBJECTIVES:
         parts += ["--algo", algo]
@@ -104,6 +106,8 @@ def train_command(
         parts += ["--team", team]
     if init_from is not None:
         parts += ["--init-from", str(init_from)]
+    if surrogate is not None:
+        parts += ["--surrogate", str(surrogate)]
     if overrides:
         parts += ["--hp", *(f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in overrides.items())]
     return " ".join(shlex.quote(part) for part in parts)
@@ -293,13 +297,16 @@ def train_attack(
     if timesteps is not None:
         given_overrides["n_timesteps"] = int(timesteps)
     kwargs = dict(hyperparams)
+    custom_surrogate: Path | None = None
     if learned:
         kwargs = {"seed": seed, "algo": algo, "hyperparams": hyperparams, **attack_kwargs}
     if box == "black":
         from sb3_marlsec.blackbox import default_surrogate_path
 
         surrogate = surrogate or (saved.get("surrogate") if resume else None)
-        surrogate = Path(surrogate or default_surrogate_path(env_name, compromised))
+        default = default_surrogate_path(env_name, compromised)
+        surrogate = Path(surrogate or default)
+        custom_surrogate = None if surrogate.resolve() == Path(default).resolve() else surrogate
         if not surrogate.is_file():
             raise FileNotFoundError(
                 f"no surrogate at {str(surrogate)!r}: run `marlsec recon --env {env_name}` first"
@@ -330,7 +337,7 @@ def train_attack(
     team_ref = team if isinstance(team, str) else instance.team_ref
     resolved = {
         "command": train_command(
-            attack, env_name, box, seed, rate, team_ref, given_overrides, algo, init_from
+            attack, env_name, box, seed, rate, team_ref, given_overrides, algo, init_from, custom_surrogate
         ),
         "argv": sys.argv,
         "attack": attack,

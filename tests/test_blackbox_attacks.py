@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import yaml
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 import sb3_marlsec.attacks.learned as learned_module
@@ -372,6 +373,7 @@ def test_black_box_run_can_select_by_the_recovered_reward(airl_surrogate, surrog
     assert [r["timesteps"] for r in records] == [40, 80, 120]
     best = min(records, key=lambda r: r["recovered_return"])
     assert result.best["metric"] == "recovered_return" and result.best["timesteps"] == best["timesteps"]
+    assert f"--surrogate {path}" in yaml.safe_load((out / "config.yml").read_text())["command"]  # not default
     chosen = load_attack(out / "best_attack.npz", team=team)
     stats = run_episodes(
         ENV,
