@@ -256,12 +256,20 @@ def main() -> None:
     if init_from and learned:  # the attacker it was fine-tuned from, and that run's command and wall time
         start_run = Path(init_from).parent
         start_config = start_run / "config.yml"
-        start_command = yaml.safe_load(start_config.read_text())["command"] if start_config.exists() else "-"
+        start = yaml.safe_load(start_config.read_text()) if start_config.exists() else {}
+        start_command = start.get("command", "-")
+        start_surrogate = ""
+        if start.get("surrogate") and Path(start["surrogate"]).is_file():
+            from sb3_marlsec.blackbox import Surrogate
+
+            made = Surrogate.load(start["surrogate"])
+            steps = made.reward.report["airl_timesteps"] if made.reward is not None else 0
+            start_surrogate = f", with the surrogate `{start['surrogate']}` (AIRL: {steps:,} steps)"
         log = start_run / "evaluations.jsonl"
         init_wall = json.loads(log.read_text().splitlines()[-1])["wall_time"] if log.exists() else 0.0
         what += (
             f"; its learner started from the policy of `{init_from}` (`--init-from`), made by `{start_command}` "
-            f"({init_wall:.0f} s)"
+            f"({init_wall:.0f} s{start_surrogate})"
         )
     recon = ""
     if attack.surrogate is not None:
@@ -287,10 +295,11 @@ def main() -> None:
             if attack.surrogate.reward is not None
             else ""
         )
+        out_flag = f" --out {args.surrogate}" if args.surrogate else ""
         recon = f"""
 ## Black box: what the attacker knows
 
-Embedded in `attack.npz` (what the attack reads: the `pi_m` clone, its c sample{parts_read}) of the surrogate built by `marlsec recon --env {args.env}{airl_flag}` from **{r["recon_episodes"]}
+Embedded in `attack.npz` (what the attack reads: the `pi_m` clone, its c sample{parts_read}) of the surrogate built by `marlsec recon --env {args.env}{airl_flag}{out_flag}` from **{r["recon_episodes"]}
 reconnaissance episodes** (seeds {r["recon_seed"]}..; observations and joint actions only), diagnosed on
 {r["heldout_episodes"]} more held-out episodes:
 
