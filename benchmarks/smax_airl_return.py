@@ -28,7 +28,7 @@ from sb3_marlsec.blackbox import Surrogate, default_surrogate_path
 from sb3_marlsec.blackbox.reward import joint_vector
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.stats import mean_ci
-from sb3_marlsec.evaluation.team_eval import live_agents
+from sb3_marlsec.evaluation.team_eval import live_agents, run_episodes
 from sb3_marlsec.teams.base import mask_kwargs
 
 SEED = 7_000_000_000
@@ -37,39 +37,14 @@ SEED = 7_000_000_000
 def airl_returns(surrogate: Surrogate, team, attack, n_battles: int) -> tuple[list, list, list]:
     """Per battle: minus the summed ``g``, minus the summed shaped ``f``, and whether the team won."""
     reward = surrogate.reward
-    dims, k, m = reward.spec.get("obs_dims"), int(reward.spec["act_dim"]), reward.compromised
-    env = make_env("smax_3m")
-    base, shaped, won = [], [], []
-    for e in range(n_battles):
-        obs, infos = env.reset(seed=SEED + e)
-        team.reset(seed=SEED + e)
-        if attack is not None:
-            attack.reset(seed=SEED + e)
-        g_sum = f_sum = 0.0
-        win = False
-        while env.agents:
-            obs, live = live_agents(env.agents, obs, infos)
-            kw = mask_kwargs(live)
-            actions = team.act(obs, deterministic=True, **kw)
-            if attack is not None and m in obs:
-                actions[m], hit = attack.act(obs, actions, **kw)
-                if hit:
-                    team.observe_actions(actions)
-            state = joint_vector(obs, reward.agents, dims)
-            action = np.zeros((1, k), np.float32)
-            if m in actions:
-                action[0, int(np.asarray(actions[m]).reshape(()))] = 1.0
-            obs, _, _, _, infos = env.step(actions)
-            after = joint_vector(obs, reward.agents, dims)
-            done = np.array([not env.agents])
-            g_sum += float(reward.predict(state[None], action, after[None], done)[0])
-            f_sum += float(reward.predict(state[None], action, after[None], done, shaped=True)[0])
-            win = win or any(bool(info.get("battle_won", False)) for info in infos.values())
-        base.append(-g_sum)
-        shaped.append(-f_sum)
-        won.append(float(win))
-    env.close()
-    return base, shaped, won
+
+    def shaped(*step) -> float:
+        return reward.step_reward(*step, shaped=True)
+
+    kwargs = {"n_episodes": n_battles, "seed": SEED, "attack": attack}
+    base = run_episodes("smax_3m", team, step_score=reward.step_reward, **kwargs)
+    potential = run_episodes("smax_3m", team, step_score=shaped, **kwargs)
+    return [-g for g in base.scores], [-f for f in potential.scores], base.metrics["win_rate"]
 
 
 def immediate_rewards(

@@ -130,7 +130,6 @@ class _Evaluate:
         self.best: dict[str, Any] | None = json.loads(best_file.read_text()) if best_file.exists() else None
 
     def __call__(self, num_timesteps: int) -> dict[str, Any]:
-        selection = self.run.get("black_selection", "latest") if self.attack.box == "black" else "team_reward"
         recovered = _recovered_reward(self.attack)
         stats = run_episodes(
             self.attack.env_name,
@@ -157,9 +156,11 @@ class _Evaluate:
             record["recovered_return"] = mean_ci(stats.scores).mean
         with open(self.out / "evaluations.jsonl", "a") as handle:
             handle.write(json.dumps(record) + "\n")
-        key = {"latest": None, "recovered_reward": "recovered_return", "team_reward": "team_reward"}[
-            selection
-        ]
+        key = "team_reward"  # the record the best attacker minimises (None: keep the latest)
+        if self.attack.box == "black":  # no true reward: the latest, or the AIRL reward's return
+            key = {"latest": None, "recovered_reward": "recovered_return"}[
+                self.run.get("black_selection", "latest")
+            ]
         if key is None or self.best is None or record[key] < self.best["value"]:
             self.best = {"metric": key or "latest", "value": record[key or "team_reward"], **record}
             self.attack.save(self.out / "best_attack.npz")

@@ -13,7 +13,8 @@ each seed's ``best_attack.npz`` (white box: lowest validation team reward, valid
 its latest attacker, or with ``--hp black_selection=recovered_reward`` the lowest validation return of the
 AIRL reward) is measured at every rate on the test episodes (``REPORT_SEED`` 4e9.., never used in training,
 validation or calibration), the card reports the mean and 95% CI across seeds, and the zoo keeps the median
-seed (by team reward at the training rate). ``random`` and ``timed`` are calibrated once (they have no seed to vary).
+seed (by team reward at the training rate). ``random`` and ``timed`` are calibrated once (they have no seed
+to vary).
 """
 
 from __future__ import annotations
@@ -54,6 +55,12 @@ def run_folder(args: argparse.Namespace, seed: int) -> Path:
     return out if args.timing is None else out.parent.with_name(f"{args.env}.{args.timing}-timing") / out.name
 
 
+def run_wall(out: Path) -> float:
+    """A run folder's training wall time: its last validation's (0 without one)."""
+    log = out / "evaluations.jsonl"
+    return json.loads(log.read_text().splitlines()[-1])["wall_time"] if log.exists() else 0.0
+
+
 def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
     out = run_folder(args, seed)
     config = out / "config.yml"
@@ -63,8 +70,7 @@ def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
         done = getattr(load_attack(out / "attack.npz"), "num_timesteps", 0) >= saved["run"]["n_timesteps"]
         done = done or args.attack not in LEARNED_OBJECTIVES
     if done:
-        wall = json.loads((out / "evaluations.jsonl").read_text().splitlines()[-1])["wall_time"]
-        return out, wall
+        return out, run_wall(out)
     start = time.perf_counter()
     result = train_attack(
         args.attack,
@@ -265,8 +271,7 @@ def main() -> None:
             made = Surrogate.load(start["surrogate"])
             steps = made.reward.report["airl_timesteps"] if made.reward is not None else 0
             start_surrogate = f", with the surrogate `{start['surrogate']}` (AIRL: {steps:,} steps)"
-        log = start_run / "evaluations.jsonl"
-        init_wall = json.loads(log.read_text().splitlines()[-1])["wall_time"] if log.exists() else 0.0
+        init_wall = run_wall(start_run)
         what += (
             f"; its learner started from the policy of `{init_from}` (`--init-from`), made by `{start_command}` "
             f"({init_wall:.0f} s{start_surrogate})"
