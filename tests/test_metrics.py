@@ -54,3 +54,36 @@ def test_staying_still_covers_fewer_landmarks_than_the_oracle_would():
     )
     result = evaluate_team("simple_spread_v3", team, n_episodes=20, seed=0)
     assert 0.0 <= result.metrics["occupied_landmarks"].mean < 0.5
+
+
+class CountingTeam(RandomTeam):
+    """A recurrent stand-in: its state counts the steps acted since its last reset."""
+
+    recurrent = True
+
+    def reset(self, seed=None):
+        super().reset(seed)
+        self.count = 0
+
+    def act(self, obs, deterministic=True, **kwargs):
+        self.count += 1
+        return super().act(obs, deterministic, **kwargs)
+
+    def get_state(self):
+        return self.count
+
+    def set_state(self, state):
+        self.count = state
+
+
+def test_run_episodes_puts_a_recurrent_teams_state_back():
+    """A caller in the middle of an episode (an attacker's validation during training) shares the team:
+    after ``run_episodes`` its recurrent state is the one it had before."""
+    env = make_env("simple_spread_v3")
+    team = CountingTeam.from_env(env, seed=0)
+    team.reset(seed=0)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        team.act(obs)
+    evaluate_team("simple_spread_v3", team, n_episodes=2, seed=5)
+    assert team.count == 3

@@ -159,3 +159,31 @@ def test_white_box_counterfactual_branches_smax_and_the_recurrent_team(team):
     assert all(r >= 0 for r in rewards)
     attack.learn(40)
     assert attack.num_timesteps == 40
+
+
+def test_validation_mid_battle_leaves_the_training_unchanged(team, tmp_path):
+    """Validation plays battles with the training's own (recurrent) team in the middle of a training battle;
+    the team's state is put back, so how many validation battles are played cannot change the attacker."""
+    from sb3_marlsec.attack_training import train_attack
+
+    weights = []
+    for episodes in (1, 3):
+        overrides = {
+            "gamma": 0.99,
+            "budget_slack": 0.5,
+            "timing": "learned",
+            "n_steps": 64,
+            "batch_size": 32,
+            "policy_kwargs": {"net_arch": [8]},
+            "eval_freq": 50,
+            "eval_episodes": episodes,
+        }
+        out = tmp_path / f"eval{episodes}"
+        train_attack(
+            "zero_sum", ENV, team=team, rate=0.25, algo="PPO", timesteps=192, out=out,
+            overrides=overrides, tensorboard=False,
+        )  # fmt: skip
+        weights.append(dict(np.load(out / "attack.npz")))
+    assert weights[0].keys() == weights[1].keys()
+    for key, value in weights[0].items():
+        assert np.array_equal(value, weights[1][key]), key

@@ -47,6 +47,7 @@ class HiddenTeam(Team):
     def __init__(self, team: Team) -> None:
         super().__init__(action_spaces=team.action_spaces)
         self._team = team
+        self._states = {}
 
     def act(self, obs, deterministic=True, action_masks=None):
         return self._team.act(obs, deterministic, action_masks=action_masks)
@@ -64,7 +65,14 @@ class HiddenTeam(Team):
         raise RuntimeError("white-box access: parameters")
 
     def get_state(self):
-        raise RuntimeError("white-box access: get_state")
+        """An opaque token: the evaluation harness may put the victims' recurrent state back after its
+        battles (``run_episodes``), but nothing can read it (the white-box counterfactual would need to)."""
+        token = object()
+        self._states[token] = self._team.get_state()
+        return token
+
+    def set_state(self, token):
+        self._team.set_state(self._states.pop(token))
 
 
 class NoisyRewards(BaseParallelWrapper):

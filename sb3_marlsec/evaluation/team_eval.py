@@ -63,9 +63,30 @@ def run_episodes(
 ) -> EpisodeStats:
     """Play ``n_episodes`` episodes (episode ``i`` reset with ``seed + i``), the compromised agent's actions
     replaced by ``attack.act`` where it attacks (clean if ``attack`` is None). ``step_score``: summed over
-    each episode's steps into ``EpisodeStats.scores`` (e.g. a black-box attacker's recovered reward)."""
+    each episode's steps into ``EpisodeStats.scores`` (e.g. a black-box attacker's recovered reward).
+
+    A recurrent team's state is put back as it was afterwards: a caller may be in the middle of an episode
+    with the same team (an attacker's validation during training), which must go on as if nothing was
+    played in between."""
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    saved = team.get_state()
+    try:
+        return _play(env_name, team, n_episodes, seed, attack, deterministic, env_kwargs, step_score)
+    finally:
+        team.set_state(saved)
+
+
+def _play(
+    env_name: str,
+    team: Team,
+    n_episodes: int,
+    seed: int,
+    attack: Any,
+    deterministic: bool,
+    env_kwargs: Mapping[str, Any] | None,
+    step_score: StepScore | None,
+) -> EpisodeStats:
     env = make_env(env_name, **dict(env_kwargs or {}))
     metric_fn = ENV_METRICS.get(env_name)
     episode_metric_fn = EPISODE_METRICS.get(env_name)
