@@ -10,6 +10,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.envs.toy import MatchingEnv
 from sb3_marlsec.teams import CallableTeam, RandomTeam, SB3Team, Team, as_team
+from sb3_marlsec.teams.base import TEAM_KINDS
 from sb3_marlsec.testing import check_team
 
 
@@ -192,3 +193,13 @@ def test_fast_act_matches_sb3_predict():
         expected = frozen.predict(obs[agent], deterministic=True)[0]
         np.testing.assert_allclose(action, expected, atol=1e-6)  # batched matmul: last-bit differences
         assert env.action_space(agent).contains(action)
+
+
+def test_a_subclass_does_not_take_over_its_parents_saved_kind(tmp_path):
+    """Loading a saved ``random`` team gives a ``RandomTeam`` even after someone subclassed it."""
+
+    class Subclassed(RandomTeam):
+        pass
+
+    path = RandomTeam.from_env(make_env("simple_spread_v3"), seed=0).save(tmp_path / "team.npz")
+    assert type(Team.load(path)) is RandomTeam and TEAM_KINDS["random"] is RandomTeam

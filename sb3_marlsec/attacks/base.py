@@ -42,7 +42,7 @@ class Attack(ABC):
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        if cls.kind:
+        if cls.__dict__.get("kind"):  # only a class that names its own kind (a subclass inherits, not steals)
             ATTACK_KINDS[cls.kind] = cls
 
     def __init__(

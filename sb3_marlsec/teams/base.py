@@ -95,7 +95,7 @@ class Team(ABC):
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        if cls.kind:
+        if cls.__dict__.get("kind"):  # only a class that names its own kind (a subclass inherits, not steals)
             TEAM_KINDS[cls.kind] = cls
 
     def __init__(
