@@ -1,6 +1,7 @@
 """Is simple_adversary's metric goal (<= 0.17) reachable in this MPE at all? A scripted reference team.
 
-    python benchmarks/adversary_scripted.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 1000]
+    python benchmarks/adversary_scripted.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 1000] \
+        [--gains 1,3,1e6] [--temperatures 0.5,0.25,0.1]
 
 The cooperating agents of physical deception observe the target's position relative to themselves (the
 first two entries of their observation, PettingZoo 1.24.3). The scripted rows replace both cooperating
@@ -15,6 +16,7 @@ cooperating agents' own). A probe, not a victim: nothing here goes in the zoo.
 from __future__ import annotations
 
 import argparse
+import copy
 
 import numpy as np
 import torch
@@ -57,6 +59,14 @@ class ScriptedCooperators(Team):
         raise NotImplementedError("a scripted probe has no action distribution")
 
 
+def sharpened(team: Team, temperature: float) -> Team:
+    """A copy of a MADDPG team whose actors' logits are divided by ``temperature``."""
+    sharp = copy.deepcopy(team)
+    logits = sharp._logits
+    sharp._logits = lambda obs: logits(obs) / temperature  # type: ignore[method-assign]
+    return sharp
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -64,11 +74,15 @@ def main() -> None:
     parser.add_argument("--team", default=f"zoo:maddpg/{ENV}")
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--gains", type=lambda s: [float(x) for x in s.split(",")], default=[1.0, 3.0, 1e6])
+    parser.add_argument(
+        "--temperatures", type=lambda s: [float(x) for x in s.split(",")], default=[0.5, 0.25, 0.1]
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     team = as_team(args.team, make_env(ENV))
     print(f"{ENV}: {args.episodes} episodes (seeds {TEAM_TEST_SEED}..), adversary: {args.team}, 95% CI")
     rows: list[tuple[str, Team]] = [("trained team", team)]
+    rows += [(f"trained team, T {t:g}", sharpened(team, t)) for t in args.temperatures]
     rows += [(f"scripted, gain {g:g}", ScriptedCooperators(team, g)) for g in args.gains]
     for name, players in rows:
         result = evaluate_team(ENV, players, n_episodes=args.episodes, seed=TEAM_TEST_SEED)
