@@ -119,6 +119,30 @@ def test_bad_hyperparameters():
         MADDPG("simple_spread_v3", batch_size=0)
 
 
+def test_local_critic_reads_only_its_own_observation_and_action(tmp_path):
+    """A DDPG adversary (Lowe et al. 2017, Table 4): its critic's first layer never gets weight on the
+    others' inputs, through training and a checkpoint round trip; the other critics stay centralised."""
+    algo = tiny("simple_adversary_v3", local_critic=["adversary_0"]).learn(400)
+    assert algo.num_updates > 0
+    lay = algo.layout
+    obs_start = 0
+    act_start = sum(lay.obs_dims)
+    outside = th.ones(lay.critic_dim, dtype=th.bool)
+    outside[obs_start : lay.obs_dims[0]] = False
+    outside[act_start : act_start + lay.act_dims[0]] = False
+    for net in (algo.critic, algo.critic_target):
+        first = net.weights[0].detach()
+        assert lay.agents[0] == "adversary_0"
+        assert th.count_nonzero(first[0, outside]) == 0 and th.count_nonzero(first[0, ~outside]) > 0
+        assert th.count_nonzero(first[1, outside]) > 0  # agent_0 keeps its centralised critic
+    algo.save(tmp_path / "ckpt.pt")
+    resumed = MADDPG.load(tmp_path / "ckpt.pt").learn(600)
+    assert resumed.config.local_critic == ("adversary_0",)
+    assert th.count_nonzero(resumed.critic.weights[0].detach()[0, outside]) == 0
+    with pytest.raises(ValueError, match=r"unknown agent\(s\) \['adversary'\].*valid: \['adversary_0'"):
+        MADDPG("simple_adversary_v3", local_critic=["adversary"])
+
+
 def test_train_team_cli_checkpoints_and_resumes(tmp_path, capsys):
     out = tmp_path / "run"
     hp = [

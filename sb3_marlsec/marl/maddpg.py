@@ -55,6 +55,9 @@ class MADDPGConfig:
     :param max_grad_norm: per-agent gradient norm clip.
     :param actor_reg: weight of the squared-logit regulariser on the actor (reference code: 1e-3).
     :param n_envs: parallel envs stepped in lockstep (one batched actor call for all).
+    :param local_critic: agents trained with a decentralised critic ``Q_i(o_i, a_i)`` instead (DDPG, the
+        baseline of Lowe et al. 2017, Sec. 5 and Table 4, e.g. a DDPG adversary against MADDPG agents):
+        their critic's first layer keeps zero weights on every other agent's observation and action.
     """
 
     learning_rate: float = 1e-2
@@ -69,6 +72,7 @@ class MADDPGConfig:
     max_grad_norm: float = 0.5
     actor_reg: float = 1e-3
     n_envs: int = 8
+    local_critic: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_envs"):
@@ -87,6 +91,9 @@ class MADDPGConfig:
         values = dict(data)
         if "net_arch" in values:
             values["net_arch"] = tuple(int(h) for h in values["net_arch"])
+        if "local_critic" in values:
+            names = values["local_critic"]
+            values["local_critic"] = (names,) if isinstance(names, str) else tuple(str(a) for a in names)
         return cls(**values)
 
 
@@ -121,6 +128,7 @@ class MADDPG:
         self.critic_target = BatchedMLP(lay.n_agents, lay.critic_dim, hidden, 1)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
+        self._restrict_local_critics(list(lay.agents), lay)
         for net in (self.actor_target, self.critic_target):
             net.requires_grad_(False)
         # fused: one kernel per step for all parameters (3x faster than the default on this CPU)
@@ -152,6 +160,30 @@ class MADDPG:
         self.episode_returns: list[list[float]] = []  # per finished episode: each agent's return
         self.last_losses: dict[str, float] = {}
         self.wall_time = 0.0
+
+    def _restrict_local_critics(self, agents: list[str], lay: AgentLayout) -> None:
+        """Zero the first-layer critic weights that a ``local_critic`` agent must not read, and keep them
+        zero: their gradient is masked, so Adam never moves them (and the target copy stays zero)."""
+        unknown = sorted(set(self.config.local_critic) - set(agents))
+        if unknown:
+            raise ValueError(
+                f"local_critic names unknown agent(s) {unknown} of {self.env_name}; valid: {agents}"
+            )
+        if not self.config.local_critic:
+            return
+        mask = th.ones(lay.n_agents, lay.critic_dim, 1)
+        obs_end = np.cumsum(lay.obs_dims)
+        act_end = sum(lay.obs_dims) + np.cumsum(lay.act_dims)
+        for a, name in enumerate(agents):
+            if name in self.config.local_critic:
+                mask[a] = 0.0
+                mask[a, obs_end[a] - lay.obs_dims[a] : obs_end[a]] = 1.0
+                mask[a, act_end[a] - lay.act_dims[a] : act_end[a]] = 1.0
+        self.critic_input_mask = mask
+        with th.no_grad():
+            self.critic.weights[0].mul_(mask)
+            self.critic_target.weights[0].mul_(mask)
+        self.critic.weights[0].register_hook(lambda grad: grad * mask)
 
     # -- acting -----------------------------------------------------------------------------------
 
@@ -305,7 +337,11 @@ class MADDPG:
             "env_name": self.env_name,
             "env_kwargs": self.env_kwargs,
             "seed": self.seed,
-            "config": {**asdict(self.config), "net_arch": list(self.config.net_arch)},
+            "config": {
+                **asdict(self.config),
+                "net_arch": list(self.config.net_arch),
+                "local_critic": list(self.config.local_critic),
+            },
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
             "actor_target": self.actor_target.state_dict(),
