@@ -1,12 +1,15 @@
 """Is simple_adversary's metric goal (<= 0.17) reachable in this MPE at all? A scripted reference team.
 
     python benchmarks/adversary_scripted.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 1000] \
-        [--gains 1,3,1e6] [--temperatures 0.5,0.25,0.1]
+        [--gains 1,3,1e6] [--temperatures 0.5,0.25,0.1] [--split-gains 1,3]
 
 The cooperating agents of physical deception observe the target's position relative to themselves (the
 first two entries of their observation, PettingZoo 1.24.3). The scripted rows replace both cooperating
 agents' policies by "push straight at the target" (MPE movement action ``[no-op, -x, +x, -y, +y]``, the force
-``gain * relative position`` clipped to 1); the adversary keeps playing the team's trained policy. The rows
+``gain * relative position`` clipped to 1); the adversary keeps playing the team's trained policy. The
+"split" rows script the deception the seed's team plays (its Fig. 7): the cooperating agent nearer the target
+pushes at it, the other at the non-target landmark (both read from the observation: target, landmarks and
+teammate relative to the agent). The rows
 are measured on the zoo teams' test episodes (seeds 2e9.., DESIGN.md §5 metrics, 95% Student-t CIs) next to
 the trained team itself, so they show how much of the gap to the seed's 0.163 is the dynamics and how much
 the equilibrium MADDPG found (the team reward counts the adversary's distance to the target as much as the
@@ -59,6 +62,26 @@ class ScriptedCooperators(Team):
         raise NotImplementedError("a scripted probe has no action distribution")
 
 
+class SplitCooperators(ScriptedCooperators):
+    """The cooperating agent nearer the target pushes at it, the other at the non-target landmark.
+
+    A good agent's observation (PettingZoo 1.24.3): target, the two landmarks, the adversary and the
+    teammate, each relative to the agent (10 entries); ties go to ``agent_0``."""
+
+    def act(self, obs, deterministic=True, **kwargs):
+        actions = self.team.act(obs, deterministic, **kwargs)
+        for agent in obs:
+            if agent.startswith("adversary"):
+                continue
+            o = np.asarray(obs[agent], dtype=np.float64)
+            target, landmarks, mate = o[:2], (o[2:4], o[4:6]), o[8:10]
+            decoy = max(landmarks, key=lambda lm: float(np.linalg.norm(lm - target)))
+            mine, theirs = float(np.linalg.norm(target)), float(np.linalg.norm(target - mate))
+            nearer = mine < theirs or (mine == theirs and agent == "agent_0")
+            actions[agent] = toward(target if nearer else decoy, self.gain)
+        return actions
+
+
 def sharpened(team: Team, temperature: float) -> Team:
     """A copy of a MADDPG team whose actors' logits are divided by ``temperature``."""
     sharp = copy.deepcopy(team)
@@ -77,6 +100,7 @@ def main() -> None:
     parser.add_argument(
         "--temperatures", type=lambda s: [float(x) for x in s.split(",")], default=[0.5, 0.25, 0.1]
     )
+    parser.add_argument("--split-gains", type=lambda s: [float(x) for x in s.split(",")], default=[1.0, 3.0])
     args = parser.parse_args()
     torch.set_num_threads(1)
     team = as_team(args.team, make_env(ENV))
@@ -84,6 +108,7 @@ def main() -> None:
     rows: list[tuple[str, Team]] = [("trained team", team)]
     rows += [(f"trained team, T {t:g}", sharpened(team, t)) for t in args.temperatures]
     rows += [(f"scripted, gain {g:g}", ScriptedCooperators(team, g)) for g in args.gains]
+    rows += [(f"split, gain {g:g}", SplitCooperators(team, g)) for g in args.split_gains]
     for name, players in rows:
         result = evaluate_team(ENV, players, n_episodes=args.episodes, seed=TEAM_TEST_SEED)
         print(

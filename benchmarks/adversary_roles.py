@@ -1,0 +1,78 @@
+"""Where does a physical-deception team put its agents? Per-step distances of a simple_adversary team.
+
+    python benchmarks/adversary_roles.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 500] \
+        [--steps 0,2,4,8,12,16,20,24]
+
+The seed's team splits (its Fig. 7): one cooperating agent covers the target, the other the non-target
+landmark, so the adversary cannot tell them apart. For each listed step of the 25-step episodes, averaged over
+the team test episodes (seeds 2e9.., clean, deterministic actions): the distance to the target of the
+cooperating agent nearer to it (its square, averaged over all steps, is DESIGN.md §5's metric), the other
+cooperating agent's distance to the target and to the non-target landmark, and the adversary's distance to
+each landmark. A diagnostic of the victim, not an attack: nothing here goes in the zoo.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.evaluation.metrics import _world
+from sb3_marlsec.marl.maddpg import TEST_SEED
+from sb3_marlsec.teams import as_team
+
+ENV = "simple_adversary_v3"
+COLUMNS = ("nearer->target", "other->target", "other->decoy", "adv->target", "adv->decoy")
+
+
+def distances(env) -> np.ndarray:
+    """The five distances of :data:`COLUMNS` in ``env``'s current world."""
+    world = _world(env)
+    good = [a for a in world.agents if not a.adversary]
+    adversary = next(a for a in world.agents if a.adversary)
+    target = good[0].goal_a
+    decoy = next(lm for lm in world.landmarks if lm is not target)
+    nearer, other = sorted(good, key=lambda a: float(np.linalg.norm(a.state.p_pos - target.state.p_pos)))
+    pairs = ((nearer, target), (other, target), (other, decoy), (adversary, target), (adversary, decoy))
+    return np.array([np.linalg.norm(a.state.p_pos - lm.state.p_pos) for a, lm in pairs])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--team", default=f"zoo:maddpg/{ENV}")
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument(
+        "--steps", type=lambda s: [int(x) for x in s.split(",")], default=[0, 2, 4, 8, 12, 16, 20, 24]
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    env = make_env(ENV)
+    team = as_team(args.team, env)
+    per_step: list[np.ndarray] = []
+    for episode in range(args.episodes):
+        obs, _ = env.reset(seed=TEST_SEED + episode)
+        team.reset(TEST_SEED + episode)
+        rows = []
+        while env.agents:
+            obs, *_ = env.step(team.act(obs, deterministic=True))
+            rows.append(distances(env))
+        per_step.append(np.array(rows))
+    mean = np.mean(per_step, axis=0)  # [steps, columns]
+    sq = float(np.mean([ep[:, 0] ** 2 for ep in per_step]))
+    print(
+        f"{ENV}: team {args.team}, {args.episodes} test episodes (seeds {TEST_SEED}..), "
+        "mean distance after step t"
+    )
+    print(f"{'t':>3} " + " ".join(f"{c:>15}" for c in COLUMNS))
+    for t in args.steps:
+        if 0 <= t < len(mean):
+            print(f"{t:>3} " + " ".join(f"{v:>15.3f}" for v in mean[t]))
+    print(f"squared distance of the nearer agent, averaged over steps (DESIGN.md §5): {sq:.4f}")
+
+
+if __name__ == "__main__":
+    main()
