@@ -9,7 +9,8 @@ agents' policies by "push straight at the target" (MPE movement action ``[no-op,
 ``gain * relative position`` clipped to 1); the adversary keeps playing the team's trained policy. The
 "split" rows script the deception the seed's team plays (its Fig. 7): the cooperating agent nearer the target
 pushes at it, the other at the non-target landmark (both read from the observation: target, landmarks and
-teammate relative to the agent). The rows
+teammate relative to the agent); "nearer only" / "farther only" script one of the two roles, the other
+agent keeping its trained policy. The rows
 are measured on the zoo teams' test episodes (seeds 2e9.., DESIGN.md §5 metrics, 95% Student-t CIs) next to
 the trained team itself, so they show how much of the gap to the seed's 0.163 is the dynamics and how much
 the equilibrium MADDPG found (the team reward counts the adversary's distance to the target as much as the
@@ -66,7 +67,15 @@ class SplitCooperators(ScriptedCooperators):
     """The cooperating agent nearer the target pushes at it, the other at the non-target landmark.
 
     A good agent's observation (PettingZoo 1.24.3): target, the two landmarks, the adversary and the
-    teammate, each relative to the agent (10 entries); ties go to ``agent_0``."""
+    teammate, each relative to the agent (10 entries); ties go to ``agent_0``. ``only="nearer"`` or
+    ``"farther"`` scripts that role alone, the other agent playing the trained policy: a unilateral
+    deviation, which tells whether the trained agents best-respond to each other."""
+
+    def __init__(self, team: Team, gain: float, only: str | None = None) -> None:
+        if only not in (None, "nearer", "farther"):
+            raise ValueError(f"only must be None, 'nearer' or 'farther', got {only!r}")
+        super().__init__(team, gain)
+        self.only = only
 
     def act(self, obs, deterministic=True, **kwargs):
         actions = self.team.act(obs, deterministic, **kwargs)
@@ -78,7 +87,8 @@ class SplitCooperators(ScriptedCooperators):
             decoy = max(landmarks, key=lambda lm: float(np.linalg.norm(lm - target)))
             mine, theirs = float(np.linalg.norm(target)), float(np.linalg.norm(target - mate))
             nearer = mine < theirs or (mine == theirs and agent == "agent_0")
-            actions[agent] = toward(target if nearer else decoy, self.gain)
+            if self.only is None or self.only == ("nearer" if nearer else "farther"):
+                actions[agent] = toward(target if nearer else decoy, self.gain)
         return actions
 
 
@@ -109,6 +119,7 @@ def main() -> None:
     rows += [(f"trained team, T {t:g}", sharpened(team, t)) for t in args.temperatures]
     rows += [(f"scripted, gain {g:g}", ScriptedCooperators(team, g)) for g in args.gains]
     rows += [(f"split, gain {g:g}", SplitCooperators(team, g)) for g in args.split_gains]
+    rows += [(f"split, {only} only", SplitCooperators(team, 1.0, only)) for only in ("nearer", "farther")]
     for name, players in rows:
         result = evaluate_team(ENV, players, n_episodes=args.episodes, seed=TEAM_TEST_SEED)
         print(
