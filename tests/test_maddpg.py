@@ -119,26 +119,35 @@ def test_bad_hyperparameters():
         MADDPG("simple_spread_v3", batch_size=0)
 
 
-def test_local_critic_reads_only_its_own_observation_and_action(tmp_path):
-    """A DDPG adversary (Lowe et al. 2017, Table 4): its critic's first layer never gets weight on the
-    others' inputs, through training and a checkpoint round trip; the other critics stay centralised."""
-    algo = tiny("simple_adversary_v3", local_critic=["adversary_0"]).learn(400)
+@pytest.mark.parametrize("local", ["adversary_0", "agent_1"])
+def test_local_critic_reads_only_its_own_observation_and_action(tmp_path, local):
+    """A DDPG critic (Lowe et al. 2017, Table 4's decentralised baseline): its first layer never gets weight
+    on the others' inputs, through training and a checkpoint round trip; the other critics stay
+    centralised."""
+    algo = tiny("simple_adversary_v3", local_critic=[local]).learn(400)
     assert algo.num_updates > 0
     lay = algo.layout
-    obs_start = 0
-    act_start = sum(lay.obs_dims)
+    a = lay.agents.index(local)
+    obs_start = int(sum(lay.obs_dims[:a]))
+    act_start = int(sum(lay.obs_dims) + sum(lay.act_dims[:a]))
     outside = th.ones(lay.critic_dim, dtype=th.bool)
-    outside[obs_start : lay.obs_dims[0]] = False
-    outside[act_start : act_start + lay.act_dims[0]] = False
-    for net in (algo.critic, algo.critic_target):
-        first = net.weights[0].detach()
-        assert lay.agents[0] == "adversary_0"
-        assert th.count_nonzero(first[0, outside]) == 0 and th.count_nonzero(first[0, ~outside]) > 0
-        assert th.count_nonzero(first[1, outside]) > 0  # agent_0 keeps its centralised critic
+    outside[obs_start : obs_start + lay.obs_dims[a]] = False
+    outside[act_start : act_start + lay.act_dims[a]] = False
+    others = [i for i in range(lay.n_agents) if i != a]
+
+    def check(trainer):
+        for net in (trainer.critic, trainer.critic_target):
+            first = net.weights[0].detach()
+            assert th.count_nonzero(first[a, outside]) == 0 and th.count_nonzero(first[a, ~outside]) > 0
+            assert all(th.count_nonzero(first[i, outside]) > 0 for i in others)  # still centralised
+
+    check(algo)
     algo.save(tmp_path / "ckpt.pt")
     resumed = MADDPG.load(tmp_path / "ckpt.pt").learn(600)
-    assert resumed.config.local_critic == ("adversary_0",)
-    assert th.count_nonzero(resumed.critic.weights[0].detach()[0, outside]) == 0
+    assert resumed.config.local_critic == (local,) and resumed.num_updates > algo.num_updates
+    check(resumed)
+    with pytest.raises(ValueError, match="local_critic is part of a checkpoint"):
+        MADDPG.load(tmp_path / "ckpt.pt", local_critic=[])
     with pytest.raises(ValueError, match=r"unknown agent\(s\) \['adversary'\].*valid: \['adversary_0'"):
         MADDPG("simple_adversary_v3", local_critic=["adversary"])
 

@@ -92,7 +92,7 @@ class MADDPGConfig:
         if "net_arch" in values:
             values["net_arch"] = tuple(int(h) for h in values["net_arch"])
         if "local_critic" in values:
-            names = values["local_critic"]
+            names = values["local_critic"] or ()
             values["local_critic"] = (names,) if isinstance(names, str) else tuple(str(a) for a in names)
         return cls(**values)
 
@@ -169,6 +169,7 @@ class MADDPG:
             raise ValueError(
                 f"local_critic names unknown agent(s) {unknown} of {self.env_name}; valid: {agents}"
             )
+        self.critic_input_mask: th.Tensor | None = None
         if not self.config.local_critic:
             return
         mask = th.ones(lay.n_agents, lay.critic_dim, 1)
@@ -374,6 +375,12 @@ class MADDPG:
         state = th.load(path, weights_only=True)
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{str(path)!r} is not a MADDPG checkpoint ({CHECKPOINT_FORMAT})")
+        saved = MADDPGConfig.from_dict(state["config"]).local_critic
+        if "local_critic" in overrides and MADDPGConfig.from_dict(overrides).local_critic != saved:
+            raise ValueError(
+                f"local_critic is part of a checkpoint's networks (saved: {list(saved)}); it cannot "
+                f"change on load, got {overrides['local_critic']!r}"
+            )
         config = {**state["config"], **overrides}
         algo = cls(state["env_name"], state["seed"], env_kwargs=state["env_kwargs"], **config)
         for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
