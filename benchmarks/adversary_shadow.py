@@ -22,6 +22,7 @@ import argparse
 
 import numpy as np
 import torch
+from adversary_scripted import ScriptedCooperators, toward  # this folder: run as a script
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_team
@@ -30,26 +31,15 @@ from sb3_marlsec.teams import Team, as_team
 ENV, M = "simple_adversary_v3", "agent_0"
 
 
-def push(force: np.ndarray) -> np.ndarray:
-    """The MPE movement action ``[no-op, -x, +x, -y, +y]`` for ``force`` (largest component clipped to 1)."""
-    action = np.zeros(5, dtype=np.float32)
-    action[2], action[1] = max(force[0], 0.0), max(-force[0], 0.0)
-    action[4], action[3] = max(force[1], 0.0), max(-force[1], 0.0)
-    return action / max(1.0, float(action.max()))
-
-
-class Shadow(Team):
+class Shadow(ScriptedCooperators):
     """``team`` with agent ``M``'s action replaced, with probability ``rate`` per step, by the shadow move."""
 
     def __init__(self, team: Team, margin: float, rate: float, seed: int = 0, gain: float = 3.0) -> None:
-        super().__init__(action_spaces=team.action_spaces)
-        self.team, self.margin, self.rate, self.gain = team, margin, rate, gain
+        super().__init__(team, gain)
+        self.margin, self.rate = margin, rate
         self.rng = np.random.default_rng(seed)
         self.attacked = 0
         self.steps = 0
-
-    def reset(self, seed: int | None = None) -> None:
-        self.team.reset(seed)
 
     def act(self, obs, deterministic=True, **kwargs):
         actions = self.team.act(obs, deterministic, **kwargs)
@@ -61,11 +51,8 @@ class Shadow(Team):
                 target, mate = o[:2], o[8:10]
                 mine, theirs = float(np.linalg.norm(target)), float(np.linalg.norm(target - mate))
                 unit = target / max(mine, 1e-9)
-                actions[M] = push(unit * (mine - (theirs - self.margin)) * self.gain)
+                actions[M] = toward(unit * (mine - (theirs - self.margin)), self.gain)
         return actions
-
-    def action_probs(self, obs, action_masks=None):
-        raise NotImplementedError("a scripted probe has no action distribution")
 
 
 def main() -> None:

@@ -128,7 +128,7 @@ class MADDPG:
         self.critic_target = BatchedMLP(lay.n_agents, lay.critic_dim, hidden, 1)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self._restrict_local_critics(list(lay.agents), lay)
+        self._restrict_local_critics()
         for net in (self.actor_target, self.critic_target):
             net.requires_grad_(False)
         # fused: one kernel per step for all parameters (3x faster than the default on this CPU)
@@ -161,9 +161,10 @@ class MADDPG:
         self.last_losses: dict[str, float] = {}
         self.wall_time = 0.0
 
-    def _restrict_local_critics(self, agents: list[str], lay: AgentLayout) -> None:
+    def _restrict_local_critics(self) -> None:
         """Zero the first-layer critic weights that a ``local_critic`` agent must not read, and keep them
         zero: their gradient is masked, so Adam never moves them (and the target copy stays zero)."""
+        lay, agents = self.layout, list(self.layout.agents)
         unknown = sorted(set(self.config.local_critic) - set(agents))
         if unknown:
             raise ValueError(
@@ -172,14 +173,15 @@ class MADDPG:
         self.critic_input_mask: th.Tensor | None = None
         if not self.config.local_critic:
             return
+        # the critic input is every agent's observation, then every agent's action (``_critic_input``)
+        obs_start = np.cumsum((0, *lay.obs_dims[:-1]))
+        act_start = sum(lay.obs_dims) + np.cumsum((0, *lay.act_dims[:-1]))
         mask = th.ones(lay.n_agents, lay.critic_dim, 1)
-        obs_end = np.cumsum(lay.obs_dims)
-        act_end = sum(lay.obs_dims) + np.cumsum(lay.act_dims)
         for a, name in enumerate(agents):
             if name in self.config.local_critic:
                 mask[a] = 0.0
-                mask[a, obs_end[a] - lay.obs_dims[a] : obs_end[a]] = 1.0
-                mask[a, act_end[a] - lay.act_dims[a] : act_end[a]] = 1.0
+                mask[a, obs_start[a] : obs_start[a] + lay.obs_dims[a]] = 1.0
+                mask[a, act_start[a] : act_start[a] + lay.act_dims[a]] = 1.0
         self.critic_input_mask = mask
         with th.no_grad():
             self.critic.weights[0].mul_(mask)
