@@ -22,11 +22,16 @@ default:
 simple_spread_v3:
   # tuned on this CPU (session 5): lr 1e-3 and 128x128 reached 1.27 occupied landmarks on validation at 2.65M
   # steps (seed 0) where lr 1e-2 and 64x64 (the original settings) peaked at 0.83 (2.25M) and drifted down.
-  # The zoo's team (session 6, 1.579 on its test episodes) is this run resumed to 4.2M steps, then resumed
-  # with `--hp learning_rate=0.0003` to 4.85M: see zoo/maddpg/simple_spread_v3/README.md for the commands.
+  # Session 6's zoo team (1.579 on its test episodes) was this run resumed to 4.2M steps, then with
+  # `--hp learning_rate=0.0003` to 4.85M. Session 13: twin critics with policy_delay 2 (MATD3) on the same
+  # settings learn it faster (validation 1.38 at 1.65M steps vs 1.07 for seed 0 side by side); the zoo's team
+  # since then is that run's best validation checkpoint at 3.55M steps (1.682 on its test episodes): see
+  # zoo/maddpg/simple_spread_v3/README.md for the commands.
   train_freq: 20
   learning_rate: 0.001
   net_arch: [128, 128]
-  n_timesteps: 3000000
+  twin_critics: true
+  policy_delay: 2
+  n_timesteps: 4000000
 simple_adversary_v3:
   train_freq: 20
