@@ -6,6 +6,7 @@ from sb3_marlsec.attacks import LearnedAttack, load_attack, make_attack
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_attack
 from sb3_marlsec.evaluation.team_eval import run_episodes
+from sb3_marlsec.serialization import load_artifact, save_artifact
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 from sb3_marlsec.wrappers.timing import LearnedTiming, make_timing
 
@@ -63,7 +64,7 @@ def test_zero_sum_really_hurts_the_team():
 
 
 def test_learned_timing_budget_and_features():
-    timing = LearnedTiming(0.25, horizon=25)
+    timing = LearnedTiming(0.25, horizon=25, rounding="round")
     timing.reset(np.random.default_rng(0))
     assert timing.budget == 6
     offered = []
@@ -94,6 +95,30 @@ def test_learned_timing_budget_and_features():
         LearnedTiming(0.5, slack=-1.0)
     with pytest.raises(ValueError, match=r"unknown timing 'sometimes'; valid: \['bernoulli', 'learned'"):
         make_timing("sometimes", 0.5)
+    with pytest.raises(ValueError, match=r"unknown budget rounding 'up'; valid: \['expected', 'round'\]"):
+        LearnedTiming(0.5, horizon=25, rounding="up")
+
+
+def test_learned_timing_expected_budget_spends_the_nominal_rate_on_average():
+    rng = np.random.default_rng(3)
+    timing = LearnedTiming(0.25, horizon=25)  # p * 25 = 6.25: 6 or 7 steps, 7 in a quarter of episodes
+    budgets = []
+    for _ in range(4000):
+        timing.reset(rng)
+        budgets.append(timing.budget)
+        spent = sum(timing.should_attack({}, {}) and timing.decide(-1.0) for _ in range(25))
+        assert spent == timing.budget  # forced at the end: the episode's whole budget, never more
+    assert set(budgets) == {6, 7}
+    assert abs(np.mean(budgets) / 25 - 0.25) < 0.003  # realised rate 0.25 in expectation (0.24 rounded)
+    again = LearnedTiming(0.25, horizon=25)
+    again.reset(np.random.default_rng(3))
+    first = LearnedTiming(0.25, horizon=25)
+    first.reset(np.random.default_rng(3))
+    assert again.budget == first.budget  # drawn from the timing's generator: reproducible per seed
+    whole = LearnedTiming(0.4, horizon=25)  # p * 25 = 10: no draw, the generator is untouched
+    rng = np.random.default_rng(5)
+    whole.reset(rng)
+    assert whole.budget == 10 and rng.random() == np.random.default_rng(5).random()
 
 
 @pytest.mark.parametrize("gate", [1.0, -1.0])
@@ -112,10 +137,12 @@ def test_gm_with_learned_timing_gates_within_the_budget(team, gate):
         decisions, attacked, steps = decisions + 1, attacked + info["attacked"], steps + info["env_steps"]
         done = term or trunc
     assert steps == 25
+    budget = gm.timing.budget
+    assert budget in (6, 7)  # 6.25 steps on average: 6 or 7 in an episode
     if gate > 0:  # attacks until the budget is spent; the rest of the episode plays out inside one step
-        assert (decisions, attacked, info["realised_attack_rate"]) == (6, 6, 0.24)
-    else:  # never opens: every step is offered, and the budget is spent on the last 6 whatever the gate
-        assert (decisions, attacked, info["realised_attack_rate"]) == (25, 6, 0.24)
+        assert (decisions, attacked, info["realised_attack_rate"]) == (budget, budget, budget / 25)
+    else:  # never opens: every step is offered, and the budget is spent on the last ones whatever the gate
+        assert (decisions, attacked, info["realised_attack_rate"]) == (25, budget, budget / 25)
 
 
 def test_learned_timing_attack_trains_round_trips_and_keeps_its_budget(team, tmp_path):
@@ -132,11 +159,17 @@ def test_learned_timing_attack_trains_round_trips_and_keeps_its_budget(team, tmp
     )
     attack.learn(128)
     loaded = load_attack(attack.save(tmp_path / "gated.npz"), team=team)
-    assert isinstance(loaded.timing, LearnedTiming) and loaded.timing.budget == 6
-    first, second = (run_episodes(ENV, team, n_episodes=4, seed=9, attack=a) for a in (attack, loaded))
+    assert isinstance(loaded.timing, LearnedTiming) and loaded.timing.rounding == "expected"
+    first, second = (run_episodes(ENV, team, n_episodes=8, seed=9, attack=a) for a in (attack, loaded))
     assert first.attacked_fraction == second.attacked_fraction
     assert first.team_reward == second.team_reward
-    assert first.attacked_fraction == [0.24] * 4  # exactly round(p * 25) of the 25 steps
+    assert set(first.attacked_fraction) == {0.24, 0.28}  # 6 or 7 of the 25 steps, 6.25 on average
+    meta, arrays = load_artifact(tmp_path / "gated.npz")  # as saved before budget_rounding existed
+    del meta["budget_rounding"]
+    old_loaded = load_attack(save_artifact(tmp_path / "rounded.npz", meta, arrays), team=team)
+    assert old_loaded.timing.rounding == "round"  # those attackers were trained and measured with it
+    rounded = run_episodes(ENV, team, n_episodes=4, seed=9, attack=old_loaded)
+    assert rounded.attacked_fraction == [0.24] * 4  # exactly round(p * 25) of the 25 steps
     with pytest.raises(ValueError, match=r"unknown timing 'often' for a learned attack; valid"):
         make_attack("zero_sum", team=team, env_name=ENV, compromised="agent_0", timing="often")
     for key, value in team.parameters().items():

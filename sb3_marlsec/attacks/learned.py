@@ -61,6 +61,7 @@ ATTACK_KEYS = (
     "table_episodes",
     "anchor_episodes",
     "budget_slack",
+    "budget_rounding",
     "recovered_reward",
 )
 #: Timings a learned attacker can use (``"learned"``: its own gate under a budget, beyond DESIGN.md §4).
@@ -86,6 +87,10 @@ class LearnedAttack(Attack):
     :param calibration_episodes: clean episodes of a ``"timed"`` calibration.
     :param table_episodes: attacked episodes per threshold of a ``"timed"`` rate table.
     :param budget_slack: ``"learned"`` timing without a fixed episode length: the running budget's slack.
+    :param budget_rounding: ``"learned"`` timing with a fixed episode length: ``"expected"`` (default: the
+        budget is ``p * max_cycles`` rounded down or up at random, ``p * max_cycles`` steps on average) or
+        ``"round"`` (``round(p * max_cycles)`` every episode, the rule of attackers saved before it was an
+        option, which keep it when loaded); see :class:`~sb3_marlsec.wrappers.timing.LearnedTiming`.
     :param recovered_reward: black-box zero-sum: the AIRL term it maximises the negative of, ``"base"``
         (default: ``g``, DESIGN.md §4) or ``"shaped"`` (``f = g + gamma h(s') - h(s)``, AIRL's
         potential-shaped reward; :class:`~sb3_marlsec.blackbox.reward.RecoveredZeroSum`) or ``"debiased"``
@@ -115,6 +120,7 @@ class LearnedAttack(Attack):
         anchor_episodes: int = ANCHOR_EPISODES,
         surrogate: Any = None,
         budget_slack: float = 0.0,
+        budget_rounding: str = "expected",
         recovered_reward: str = "base",
     ) -> None:
         if objective not in LEARNED_OBJECTIVES:
@@ -138,7 +144,7 @@ class LearnedAttack(Attack):
             team=team,
             env_name=env_name,
             compromised=compromised,
-            timing=_timing(timing, rate, budget_slack),
+            timing=_timing(timing, rate, budget_slack, budget_rounding),
             box=box,
             env_kwargs=env_kwargs,
             team_ref=team_ref,
@@ -151,6 +157,7 @@ class LearnedAttack(Attack):
         self.calibration_episodes, self.table_episodes = int(calibration_episodes), int(table_episodes)
         self.anchor_episodes = int(anchor_episodes)
         self.budget_slack = float(budget_slack)
+        self.budget_rounding = budget_rounding
         self.recovered_reward = recovered_reward
         env = make_env(env_name, **self.env_kwargs)
         self.timing.bind_env(env)
@@ -162,7 +169,7 @@ class LearnedAttack(Attack):
             box=box,
             attack_rate=rate,
             # a learned timing changes G_m's spaces: G_m has its own instance from the start
-            timing=_timing(timing, rate, budget_slack) if self.timing.gated else "bernoulli",
+            timing=_timing(timing, rate, budget_slack, budget_rounding) if self.timing.gated else "bernoulli",
         )
         self.policy: BasePolicy | None = None
         #: the SB3 learner while training (not saved with the attack; ``marlsec train`` checkpoints it).
@@ -318,6 +325,7 @@ class LearnedAttack(Attack):
             "table_episodes": self.table_episodes,
             "anchor_episodes": self.anchor_episodes,
             "budget_slack": self.budget_slack,
+            "budget_rounding": self.budget_rounding,
             "recovered_reward": self.recovered_reward,
         }
         meta["surrogate"], arrays = self._surrogate_arrays()
@@ -340,6 +348,8 @@ class LearnedAttack(Attack):
             table_episodes=meta.get("table_episodes", DEFAULT_TABLE_EPISODES),
             anchor_episodes=meta.get("anchor_episodes", 0),
             budget_slack=meta.get("budget_slack", 0.0),
+            # attackers saved before the option existed were trained and measured with "round"
+            budget_rounding=meta.get("budget_rounding", "round"),
             recovered_reward=meta.get("recovered_reward", "base"),
         )
         restore_timing(attack.timing, arrays, prefix="timing/")
@@ -351,6 +361,9 @@ class LearnedAttack(Attack):
         return attack
 
 
-def _timing(name: str, rate: float, slack: float) -> Timing:
-    """A learned attacker's timing by name (``"learned"`` with its running budget's ``slack``)."""
-    return LearnedTiming(rate, slack=slack) if name == "learned" else make_timing(name, rate)
+def _timing(name: str, rate: float, slack: float, rounding: str = "expected") -> Timing:
+    """A learned attacker's timing by name (``"learned"`` with its running budget's ``slack`` and its
+    fixed budget's ``rounding``)."""
+    if name == "learned":
+        return LearnedTiming(rate, slack=slack, rounding=rounding)
+    return make_timing(name, rate)

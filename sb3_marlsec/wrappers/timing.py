@@ -241,6 +241,10 @@ def _isotonic_decreasing(values: np.ndarray) -> np.ndarray:
     return np.concatenate([np.full(int(w), m) for m, w in blocks])
 
 
+#: How :class:`LearnedTiming` makes a fixed-length episode's budget ``p * horizon`` a whole number of steps.
+BUDGET_ROUNDINGS = ("expected", "round")
+
+
 class LearnedTiming(Timing):
     """A learned *when* under an attack budget: the attacker itself gates each step it is offered.
 
@@ -251,9 +255,13 @@ class LearnedTiming(Timing):
     (MPE) or bounds (SMAX) the realised rate:
 
     - fixed-length episodes (MPE: ``max_cycles`` steps, read from the env by :meth:`bind_env`, or
-      ``horizon=``): exactly ``round(p * horizon)`` attacked steps per episode, anywhere in it (once the
-      steps left are no more than the budget left, every step is attacked whatever the gate says, so the
-      realised rate is the nominal one);
+      ``horizon=``): a budget of exactly ``B`` attacked steps per episode, anywhere in it (once the steps
+      left are no more than the budget left, every step is attacked whatever the gate says). With
+      ``rounding="expected"`` (the default) ``B`` is ``floor(p * horizon)`` plus one with probability
+      ``frac(p * horizon)``, drawn at each reset from the timing's generator, so the expected realised rate
+      is ``p`` itself, as a Bernoulli timing's (25% of 25 steps: 6 or 7 attacked steps, 6.25 on average);
+      with ``"round"`` ``B = round(p * horizon)`` in every episode (6 of 25 steps: a realised 0.24; the
+      rule of the attackers trained before session 14, which keep it when loaded);
     - otherwise (SMAX battles end when a side is dead): a running budget, an attack at ``m``'s ``t``-th step
       (from 0) only if ``attacked + 1 <= p * (t + 1) + slack`` (``slack`` 0 by default: the realised rate
       never exceeds ``p``; a slack lets early steps be attacked at the cost of up to ``slack / T`` more).
@@ -265,6 +273,7 @@ class LearnedTiming(Timing):
     :param rate: the nominal attack rate ``p``.
     :param horizon: the episode length, if episodes have a fixed one.
     :param slack: the running budget's slack (attacks beyond ``p * t``), without a horizon.
+    :param rounding: how a fixed-length episode's budget is made whole, one of :data:`BUDGET_ROUNDINGS`.
     """
 
     name = "learned"
@@ -272,15 +281,21 @@ class LearnedTiming(Timing):
     #: number of features :meth:`features` appends to ``m``'s observation.
     n_features = 2
 
-    def __init__(self, rate: float = 1.0, horizon: int | None = None, slack: float = 0.0) -> None:
+    def __init__(
+        self, rate: float = 1.0, horizon: int | None = None, slack: float = 0.0, rounding: str = "expected"
+    ) -> None:
         super().__init__(rate)
+        if rounding not in BUDGET_ROUNDINGS:
+            raise ValueError(f"unknown budget rounding {rounding!r}; valid: {list(BUDGET_ROUNDINGS)}")
         if horizon is not None and (isinstance(horizon, bool) or int(horizon) < 1):
             raise ValueError(f"horizon must be a positive number of steps or None, got {horizon!r}")
         if not math.isfinite(float(slack)) or float(slack) < 0:
             raise ValueError(f"slack must be a finite number >= 0, got {slack!r}")
         self.horizon = None if horizon is None else int(horizon)
         self.slack = float(slack)
+        self.rounding = rounding
         self.steps = self.attacked = 0
+        self._extra = 0  # this episode's extra budget step ("expected" rounding)
         #: whether the step just offered must be attacked (the rest of the episode is the budget left)
         self.forced = False
 
@@ -293,11 +308,19 @@ class LearnedTiming(Timing):
         super().reset(rng)
         self.steps = self.attacked = 0
         self.forced = False
+        self._extra = 0
+        if self.horizon is not None and self.rounding == "expected":
+            frac = self._rate * self.horizon - math.floor(self._rate * self.horizon)
+            self._extra = int(frac > 0.0 and rng.random() < frac)  # no draw when p * horizon is whole
 
     @property
     def budget(self) -> int | None:
-        """Attacks allowed per episode (fixed-length episodes), else None."""
-        return None if self.horizon is None else round(self._rate * self.horizon)
+        """Attacks allowed in this episode (fixed-length episodes), else None."""
+        if self.horizon is None:
+            return None
+        if self.rounding == "round":
+            return round(self._rate * self.horizon)
+        return math.floor(self._rate * self.horizon) + self._extra
 
     def allowed(self) -> bool:
         """Whether an attack at ``m``'s next step stays within the budget."""
@@ -335,7 +358,7 @@ class LearnedTiming(Timing):
 
     def params(self) -> dict[str, Any]:
         """What a saved attack keeps to rebuild this timing."""
-        return {"horizon": self.horizon, "slack": self.slack}
+        return {"horizon": self.horizon, "slack": self.slack, "rounding": self.rounding}
 
 
 #: name -> timing class, for ``timing="..."``.
