@@ -230,6 +230,12 @@ def main() -> None:
             "nothing forces the spending: above the rate it was trained at the gate may leave budget unspent; "
             + ("the realised rate never exceeds p)" if not slack else f"a slack of {slack:g} attack)")
         )
+    elif getattr(attack, "budget_rounding", "round") == "expected":
+        budget = (
+            "spending a budget of floor(p * 25) attacked steps per episode, plus one with probability "
+            "frac(p * 25) (at 25%: 6 or 7, 6.25 on average, so the expected realised rate is p; the last "
+            "steps are attacked whatever the gate once the budget left equals them)"
+        )
     else:
         budget = (
             "spending exactly round(p * 25) attacked steps per episode (the last steps are attacked whatever "

@@ -81,9 +81,10 @@ class LearnedAttack(Attack):
         ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s)`` exceeds the calibrated threshold, in training and
         after (:mod:`~sb3_marlsec.attacks.calibration`; the rate table is measured with the trained policy);
         or ``"learned"`` (an extension beyond DESIGN.md §4): the policy also outputs a gate and attacks
-        where it is positive, spending a budget of ``round(p * max_cycles)`` steps per episode (or within a
-        running budget, see :class:`~sb3_marlsec.wrappers.timing.LearnedTiming`). A ``"learned"`` attacker is
-        trained at the rate it will attack at.
+        where it is positive, spending a budget of ``p * max_cycles`` steps per episode (made whole by
+        ``budget_rounding``) or within a running budget
+        (:class:`~sb3_marlsec.wrappers.timing.LearnedTiming`). A ``"learned"`` attacker is trained at the
+        rate it will attack at.
     :param calibration_episodes: clean episodes of a ``"timed"`` calibration.
     :param table_episodes: attacked episodes per threshold of a ``"timed"`` rate table.
     :param budget_slack: ``"learned"`` timing without a fixed episode length: the running budget's slack.
