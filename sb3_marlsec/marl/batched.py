@@ -38,6 +38,10 @@ class BatchedMLP(nn.Module):
             bound = 1.0 / math.sqrt(fan_in)
             self.weights.append(nn.Parameter(th.empty(n_models, fan_in, fan_out).uniform_(-bound, bound)))
             self.biases.append(nn.Parameter(th.empty(n_models, 1, fan_out).uniform_(-bound, bound)))
+        # (weight, bias) per layer as a plain tuple for the forward pass: indexing or slicing a ParameterList
+        # costs tens of microseconds a call (a team's act is three tiny layers). The same Parameter objects,
+        # so ``load_state_dict`` (in place) and ``requires_grad_`` reach them.
+        self._layers = tuple(zip(self.weights, self.biases, strict=True))
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         """``x``: ``[n_models, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all models)."""
@@ -47,7 +51,8 @@ class BatchedMLP(nn.Module):
         """The first layer's pre-activation ``x W_0 + b_0`` (``[n_models, batch, hidden_0]``)."""
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(self.n_models, -1, -1)
-        return th.baddbmm(self.biases[0], x, self.weights[0])
+        weight, bias = self._layers[0]
+        return th.baddbmm(bias, x, weight)
 
     def tail(self, pre: th.Tensor) -> th.Tensor:
         """The rest of the network from the first layer's pre-activation ``pre``.
@@ -56,7 +61,7 @@ class BatchedMLP(nn.Module):
         adds ``(a_i - a_i^buffer) W_0[a_i]`` to the critic's pre-activation on the buffer's joint action.
         """
         x = pre
-        for weight, bias in zip(self.weights[1:], self.biases[1:], strict=True):
+        for weight, bias in self._layers[1:]:
             x = th.baddbmm(bias, th.relu(x), weight)
         return x
 
