@@ -13,6 +13,8 @@ from typing import Any
 
 from pettingzoo.utils.env import ParallelEnv
 
+from sb3_marlsec.envs.mpe_parallel import MPEParallelEnv
+
 #: scenario name -> PettingZoo module (pettingzoo 1.24.3 still ships MPE).
 MPE_MODULES: dict[str, str] = {
     "simple_v3": "pettingzoo.mpe.simple_v3",
@@ -58,7 +60,12 @@ def make_mpe(name: str, *, seed: int | None = None, **kwargs: Any) -> ParallelEn
             f"unknown keyword argument(s) {unknown} for {name!r}; valid: {sorted([*valid, 'seed'])}"
         )
     config = {**COMMON_DEFAULTS, **SCENARIO_DEFAULTS.get(name, {}), **kwargs}
-    env = importlib.import_module(MPE_MODULES[name]).parallel_env(**config)
+    module = importlib.import_module(MPE_MODULES[name])
+    # continuous actions: PettingZoo's parallel env with a direct step (bit for bit the same, faster)
+    if config["continuous_actions"]:
+        env: ParallelEnv = MPEParallelEnv(module.env(**config))
+    else:
+        env = module.parallel_env(**config)
     if seed is not None:
         env.reset(seed=seed)
     return env
