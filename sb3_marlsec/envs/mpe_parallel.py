@@ -3,7 +3,7 @@
 ``pettingzoo.mpe.<scenario>.parallel_env()`` is ``aec_to_parallel_wrapper(OrderEnforcingWrapper(
 ClipOutOfBoundsWrapper(raw_env)))``. Its ``step`` runs, for every agent, ``last()`` (which computes an
 observation it throws away), the two wrappers' ``step`` (each attribute read through two ``__getattr__``
-chains) and ``Box.contains`` on the action; with three agents that is about half the time of an MPE step
+chains) and ``Box.contains`` on the action; with two or three agents that is about 40% of an MPE step
 (``benchmarks/env_step_speed.py``). :class:`MPEParallelEnv` is that same wrapper with ``step`` written
 against the raw env: the same calls to ``raw_env.step`` in the same order, the same clipping and warnings
 for out-of-bounds actions, the same reward accumulation, the same returned dicts; the wasted ``last()`` is
