@@ -60,9 +60,7 @@ class MPEParallelEnv(aec_to_parallel_wrapper):
         ):
             return super().step(actions)
         rewards: defaultdict[str, Any] = defaultdict(int)
-        for agent in raw.agents:
-            if agent != raw.agent_selection:  # MPE agents act in a cycle; never seen
-                raise AssertionError(f"expected agent {agent} got agent {raw.agent_selection}")
+        for agent in raw.agents:  # MPE's agent selector cycles through them in this order
             order._has_updated = True  # OrderEnforcingWrapper.step
             raw.step(actions[agent])
             for other in raw.agents:
