@@ -9,7 +9,9 @@ against the raw env: the same calls to ``raw_env.step`` in the same order, the s
 for out-of-bounds actions, the same reward accumulation, the same returned dicts; the wasted ``last()`` is
 skipped (MPE's ``observe`` only reads the world). Anything unusual (a step before reset or after the end, a
 non-float32 action, an agent out of turn) goes through the stock code path, so its errors and warnings are
-PettingZoo's own. ``tests/test_envs.py`` checks equality with the stock env on all nine scenarios.
+PettingZoo's own. The raw env's world and scenario are also switched to :mod:`sb3_marlsec.envs.mpe_fast`'s
+float versions of MPE's physics and rewards (the same numbers). ``tests/test_envs.py`` and
+``tests/test_mpe_fast.py`` check equality with the stock env on all nine scenarios.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pettingzoo.utils.conversions import aec_to_parallel_wrapper
 from pettingzoo.utils.env import AECEnv
 from pettingzoo.utils.wrappers import ClipOutOfBoundsWrapper, OrderEnforcingWrapper
 
+from sb3_marlsec.envs import mpe_fast
 from sb3_marlsec.type_aliases import ActionDict
 
 
@@ -47,8 +50,12 @@ class MPEParallelEnv(aec_to_parallel_wrapper):
         super().__init__(aec_env)
         self._order = aec_env
         self._raw = aec_env.unwrapped
+        mpe_fast.install(self._raw)  # physics and rewards over Python floats (bit for bit the same)
         agents = self._raw.possible_agents
         self._spaces: dict[str, spaces.Box] = {a: self._raw.action_space(a) for a in agents}
+        self._bounds = {
+            a: (space.low.ravel().tolist(), space.high.ravel().tolist()) for a, space in self._spaces.items()
+        }
 
     def step(self, actions: ActionDict) -> tuple[dict, dict, dict, dict, dict]:
         raw, order = self._raw, self._order
@@ -76,12 +83,16 @@ class MPEParallelEnv(aec_to_parallel_wrapper):
 
     def _plain(self, agent: str, action: Any) -> bool:
         """Whether ``action`` is a float32 array of the agent's shape inside its Box: then
-        ``ClipOutOfBoundsWrapper`` passes it on untouched and the direct path is exact."""
+        ``ClipOutOfBoundsWrapper`` passes it on untouched and the direct path is exact. The bounds are
+        compared on Python floats (float32 widens exactly); a NaN fails both comparisons, as in
+        ``Box.contains``."""
         space = self._spaces[agent]
-        return (
+        if not (
             type(action) is np.ndarray
             and action.dtype == space.dtype
             and action.shape == space.shape
             and not (self._raw.terminations[agent] or self._raw.truncations[agent])
-            and bool((action >= space.low).all() and (action <= space.high).all())
-        )
+        ):
+            return False
+        low, high = self._bounds[agent]
+        return all(lo <= x <= hi for x, lo, hi in zip(action.ravel().tolist(), low, high, strict=True))

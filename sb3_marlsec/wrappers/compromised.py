@@ -196,8 +196,10 @@ class CompromisedAgentEnv(gym.Env):
             team_reward += transition.team_reward
             for agent, value in transition.rewards.items():
                 rewards[agent] += float(value)
+            infos = transition.infos
             for agent in self.team_agents:
-                agent_cost = transition.infos.get(agent, {}).get("cost")
+                agent_info = infos.get(agent)
+                agent_cost = agent_info.get("cost") if agent_info else None  # MPE infos are empty
                 if agent_cost is not None:
                     has_cost = True
                     cost += float(agent_cost)
@@ -309,8 +311,13 @@ class CompromisedAgentEnv(gym.Env):
             action = action[1:]
         space = self._agent_space
         if isinstance(space, spaces.Box):
-            clipped = np.clip(action, -1.0, 1.0)
-            return (self._low + (clipped + 1.0) * self._half_width).astype(space.dtype)
+            # np.clip(action, -1, 1), then low + (clipped + 1) * half_width: the same operations as ufuncs
+            # on one scratch array (np.clip's Python wrapper costs as much as the rest)
+            x = np.maximum(action, -1.0)
+            np.minimum(x, 1.0, out=x)
+            x += 1.0
+            x *= self._half_width
+            return np.add(self._low, x, out=x).astype(space.dtype)
         logits = action.copy()
         if mask is not None:
             logits[~np.asarray(mask, dtype=bool)] = -np.inf
