@@ -119,6 +119,7 @@ class CompromisedAgentEnv(gym.Env):
         if isinstance(self._agent_space, spaces.Box):
             self._low = self._agent_space.low.astype(np.float64)
             self._half_width = (self._agent_space.high.astype(np.float64) - self._low) / 2.0
+            self._low_list, self._half_list = self._low.ravel().tolist(), self._half_width.ravel().tolist()
         self.metadata = {"render_modes": list(getattr(env, "metadata", {}).get("render_modes", []))}
         self.render_mode = getattr(env, "render_mode", None)
         self._timing_rng = np.random.default_rng()
@@ -311,13 +312,13 @@ class CompromisedAgentEnv(gym.Env):
             action = action[1:]
         space = self._agent_space
         if isinstance(space, spaces.Box):
-            # np.clip(action, -1, 1), then low + (clipped + 1) * half_width: the same operations as ufuncs
-            # on one scratch array (np.clip's Python wrapper costs as much as the rest)
-            x = np.maximum(action, -1.0)
-            np.minimum(x, 1.0, out=x)
-            x += 1.0
-            x *= self._half_width
-            return np.add(self._low, x, out=x).astype(space.dtype)
+            # low + (clip(action, -1, 1) + 1) * half_width, entry by entry in float64 as NumPy does it, on
+            # Python floats (five NumPy calls on five numbers cost more than the arithmetic); NaN stays NaN
+            mapped = [
+                low + (min(max(x, -1.0), 1.0) + 1.0) * half
+                for x, low, half in zip(action.ravel().tolist(), self._low_list, self._half_list, strict=True)
+            ]
+            return np.array(mapped, dtype=space.dtype).reshape(space.shape)
         logits = action.copy()
         if mask is not None:
             logits[~np.asarray(mask, dtype=bool)] = -np.inf
