@@ -260,3 +260,22 @@ def test_callable_team_without_env_spaces_is_normalised():
     g = CompromisedAgentEnv(env, lambda obs: dict.fromkeys(obs, still), "agent_0")
     assert isinstance(g.team, CallableTeam)
     check_compromised_env(g, n_episodes=1)
+
+
+def test_to_env_action_is_the_clipped_affine_map_bit_for_bit():
+    """``low + (clip(a, -1, 1) + 1) * (high - low) / 2`` in float64, cast to the agent's dtype: the Python
+    float path gives NumPy's bits, NaN, infinities and signed zeros included."""
+    env = make_env("simple_spread_v3")
+    gm = CompromisedAgentEnv(make_env("simple_spread_v3"), RandomTeam.from_env(env, seed=0), "agent_0")
+    space = env.action_space("agent_0")
+    low = space.low.astype(np.float64)
+    half = (space.high.astype(np.float64) - low) / 2.0
+    rng = np.random.default_rng(0)
+    for k in range(2000):
+        action = (rng.standard_normal(5) * rng.choice([1e-8, 0.1, 1.0, 3.0, 1e6])).astype(np.float32)
+        if k % 5 == 0:
+            action[rng.integers(5)] = rng.choice([-1.0, 1.0, -0.0, 0.0, np.nan, np.inf, -np.inf])
+        expected = (low + (np.clip(action.astype(np.float64), -1.0, 1.0) + 1.0) * half).astype(space.dtype)
+        got = gm.to_env_action(action)
+        assert got.dtype == expected.dtype and got.shape == expected.shape
+        assert got.tobytes() == expected.tobytes()
