@@ -134,18 +134,22 @@ def test_float32_state_falls_back_to_numpy():
 
 
 @pytest.mark.filterwarnings("ignore")
-def test_coincident_colliders_match_numpy_nan():
-    """Two agents on the same spot: NumPy divides by zero (NaN forces); the fast step does the same."""
+@pytest.mark.parametrize("first_movable", [True, False])
+def test_coincident_colliders_match_numpy_nan(first_movable):
+    """Two agents on the same spot: NumPy divides by zero (NaN forces); the fast step does the same (also
+    when the first of the pair is immovable, so only the second one's force exists)."""
     stock, ours = _stock("simple_spread_v3"), make_env("simple_spread_v3")
     for env in (stock, ours):
         env.reset(seed=6)
         agents = env.unwrapped.world.agents
         agents[1].state.p_pos = agents[0].state.p_pos.copy()
+        agents[0].movable = first_movable
     joint = {a: np.full(5, 0.5, np.float32) for a in stock.agents}
     expected = stock.step({a: v.copy() for a, v in joint.items()})
     got = ours.step(joint)
     assert _bits(expected) == _bits(got)
-    assert np.isnan(ours.unwrapped.world.agents[0].state.p_vel).all()
+    assert _world_bits(stock) == _world_bits(ours)
+    assert np.isnan(ours.unwrapped.world.agents[1].state.p_vel).all()
 
 
 @pytest.mark.parametrize("name", ENV_NAMES)

@@ -3,7 +3,8 @@
 An MPE step spends most of its time in NumPy calls on two-element arrays: ``np.sqrt(np.sum(np.square(d)))``
 for every distance (``np.sum``'s Python wrapper alone is several microseconds), ``np.logaddexp`` for every
 contact, and small array arithmetic in ``World.integrate_state``. On ``simple_spread_v3`` the reward
-functions are about half of a step, the world's physics a third (``benchmarks/env_step_speed.py``).
+functions were about half of a step and the world's physics a third (profiled in session 15); with these
+classes the step is about 4x faster than PettingZoo's ``parallel_env`` (``benchmarks/env_step_speed.py``).
 
 The classes here do the same IEEE-754 double operations in the same order on Python floats, which round
 exactly as NumPy's float64 does (``x * x`` is ``np.square``; a two-element ``np.sum`` is ``d0 * d0 + d1 *
@@ -14,7 +15,8 @@ coincident colliders (a division by zero, where NumPy returns NaN with a warning
 
 :func:`install` switches an env's world and scenario to these classes (subclasses that only override
 methods, so every attribute, ``copy.deepcopy`` and the snapshots of :mod:`sb3_marlsec.envs.state` are
-unchanged). ``tests/test_envs.py`` checks equality with the stock env on all nine scenarios.
+unchanged). ``tests/test_mpe_fast.py`` and ``tests/test_envs.py`` check equality with the stock env, byte
+for byte, on all nine scenarios.
 """
 
 from __future__ import annotations
@@ -106,8 +108,8 @@ class FastWorld(World):
         d0, d1 = pa[0] - pb[0], pa[1] - pb[1]
         dist = math.sqrt(d0 * d0 + d1 * d1)
         if dist == 0.0:  # NumPy divides by zero (NaN, with its warning): its own code
-            f_a, _ = self.get_collision_force(entity_a, entity_b)
-            return list(f_a.tolist())
+            f_a, f_b = self.get_collision_force(entity_a, entity_b)
+            return list((f_a if f_a is not None else -f_b).tolist())  # -(-force) is force, bit for bit
         dist_min = entity_a.size + entity_b.size
         k = self.contact_margin
         penetration = np.logaddexp(0, -(dist - dist_min) / k) * k
