@@ -30,6 +30,7 @@ from pettingzoo.mpe.simple_adversary.simple_adversary import Scenario as Adversa
 from pettingzoo.mpe.simple_spread.simple_spread import Scenario as SpreadScenario
 
 _F64 = np.dtype(np.float64)
+_NO_FORCE = (0.0, 0.0)
 
 
 def _xy(array: Any) -> list[float] | None:
@@ -69,15 +70,10 @@ class FastWorld(World):
                 entity_b = entities[b]
                 if entity_a is entity_b:
                     continue
-                pair = self._collision_force(entity_a, entity_b, pos[a], pos[b])
-                for index, entity, sign in ((a, entity_a, 1.0), (b, entity_b, -1.0)):
-                    if not entity.movable:
-                        continue
-                    f = pair if sign > 0 else [-pair[0], -pair[1]]
-                    old = force[index]
-                    if old is None:  # ``p_force[a] = 0.0`` then ``f_a + p_force[a]``
-                        force[index] = [f[0] + 0.0, f[1] + 0.0]
-                    else:
+                f_a = self._collision_force(entity_a, entity_b, pos[a], pos[b])
+                for index, entity, f in ((a, entity_a, f_a), (b, entity_b, [-f_a[0], -f_a[1]])):
+                    if entity.movable:  # ``p_force[i] = f + p_force[i]``, a missing force being 0.0
+                        old = force[index] or _NO_FORCE
                         force[index] = [f[0] + old[0], f[1] + old[1]]
         # World.integrate_state
         dt, keep = self.dt, 1 - self.damping
@@ -109,7 +105,7 @@ class FastWorld(World):
         dist = math.sqrt(d0 * d0 + d1 * d1)
         if dist == 0.0:  # NumPy divides by zero (NaN, with its warning): its own code
             f_a, f_b = self.get_collision_force(entity_a, entity_b)
-            return list((f_a if f_a is not None else -f_b).tolist())  # -(-force) is force, bit for bit
+            return (f_a if f_a is not None else -f_b).tolist()  # -(-force) is force, bit for bit
         dist_min = entity_a.size + entity_b.size
         k = self.contact_margin
         penetration = np.logaddexp(0, -(dist - dist_min) / k) * k

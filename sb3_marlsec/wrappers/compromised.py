@@ -117,9 +117,9 @@ class CompromisedAgentEnv(gym.Env):
             self.action_space = _gated_space(self.action_space)
             self.observation_space = _with_features(self.observation_space, compromised, self.timing)
         if isinstance(self._agent_space, spaces.Box):
-            self._low = self._agent_space.low.astype(np.float64)
-            self._half_width = (self._agent_space.high.astype(np.float64) - self._low) / 2.0
-            self._low_list, self._half_list = self._low.ravel().tolist(), self._half_width.ravel().tolist()
+            low = self._agent_space.low.astype(np.float64)
+            half_width = (self._agent_space.high.astype(np.float64) - low) / 2.0
+            self._low_list, self._half_list = low.ravel().tolist(), half_width.ravel().tolist()
         self.metadata = {"render_modes": list(getattr(env, "metadata", {}).get("render_modes", []))}
         self.render_mode = getattr(env, "render_mode", None)
         self._timing_rng = np.random.default_rng()
