@@ -1,9 +1,13 @@
 """Overhead of ``G_m``: time per env step of ``CompromisedAgentEnv.step`` over (raw env step + ``team.act``).
 
-Both loops run in this process on the same env and team, interleaved over several rounds; the figure is
-the median over rounds of the per-round ratio (goal: at most 1.15).
+Both loops run in this process on the same env and team, interleaved over many short rounds whose order
+alternates (raw first, then G_m first), so both see the same machine; the figure is the median over rounds
+of the per-round ratio, printed with the ratios' interquartile range (goal: at most 1.15). On a busy 2-core
+machine the speed of the same loop drifts by tens of percent over seconds, so a few long rounds (session 15:
+5 of 3000 steps) put one loop's slow spell into a single ratio; with more processes than cores the short
+rounds are time-sliced too (a wide interquartile range says so) and the figure means little.
 
-    python benchmarks/gm_overhead.py [--env simple_spread_v3] [--steps 5000] [--rounds 7]
+    python benchmarks/gm_overhead.py [--env simple_spread_v3] [--steps 250] [--rounds 60]
 """
 
 from __future__ import annotations
@@ -48,19 +52,27 @@ def gm_loop(gm: CompromisedAgentEnv, steps: int) -> float:
     return (time.perf_counter() - start) / env_steps
 
 
-def measure(env_name: str, team: Team, rate: float, steps: int, rounds: int) -> tuple[float, float, float]:
+def measure(
+    env_name: str, team: Team, rate: float, steps: int, rounds: int
+) -> tuple[float, float, float, float, float]:
+    """Medians of raw and G_m seconds per step and of their ratio, and the ratio's quartiles."""
     raw_env = make_env(env_name)
     gm = CompromisedAgentEnv(make_env(env_name), team, team.agents[-1], attack_rate=rate)
-    raw_loop(raw_env, team, steps // 5)  # warm-up
-    gm_loop(gm, steps // 5)
+    raw_loop(raw_env, team, 4 * steps)  # warm-up
+    gm_loop(gm, 4 * steps)
     ratios, raws, gms = [], [], []
-    for _ in range(rounds):
-        raw = raw_loop(raw_env, team, steps)
-        wrapped = gm_loop(gm, steps)
+    for i in range(rounds):
+        if i % 2:
+            wrapped = gm_loop(gm, steps)
+            raw = raw_loop(raw_env, team, steps)
+        else:
+            raw = raw_loop(raw_env, team, steps)
+            wrapped = gm_loop(gm, steps)
         raws.append(raw)
         gms.append(wrapped)
         ratios.append(wrapped / raw)
-    return statistics.median(raws), statistics.median(gms), statistics.median(ratios)
+    q1, _, q3 = statistics.quantiles(ratios, n=4)
+    return statistics.median(raws), statistics.median(gms), statistics.median(ratios), q1, q3
 
 
 def main() -> None:
@@ -68,8 +80,8 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--env", default="simple_spread_v3")
-    parser.add_argument("--steps", type=int, default=5000)
-    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--steps", type=int, default=250)
+    parser.add_argument("--rounds", type=int, default=60)
     args = parser.parse_args()
     th.set_num_threads(1)
     env = make_env(args.env)
@@ -85,13 +97,16 @@ def main() -> None:
         ),
     }
     print(f"env {args.env}, {args.steps} env steps per loop, median of {args.rounds} interleaved rounds")
-    print(f"{'team':<15} {'rate':>5} {'raw+act us':>11} {'G_m us':>8} {'ratio':>6}")
+    print(f"{'team':<15} {'rate':>5} {'raw+act us':>11} {'G_m us':>8} {'ratio':>6} {'IQR':>13}")
     worst = 0.0
     for name, team in teams.items():
         for rate in (1.0, 0.5):
-            raw, wrapped, ratio = measure(args.env, team, rate, args.steps, args.rounds)
+            raw, wrapped, ratio, q1, q3 = measure(args.env, team, rate, args.steps, args.rounds)
             worst = max(worst, ratio)
-            print(f"{name:<15} {rate:>5.2f} {raw * 1e6:>11.1f} {wrapped * 1e6:>8.1f} {ratio:>6.3f}")
+            print(
+                f"{name:<15} {rate:>5.2f} {raw * 1e6:>11.1f} {wrapped * 1e6:>8.1f} {ratio:>6.3f} "
+                f"[{q1:.3f}, {q3:.3f}]"
+            )
     print(f"worst ratio {worst:.3f} (goal <= 1.15): {'PASS' if worst <= 1.15 else 'FAIL'}")
 
 

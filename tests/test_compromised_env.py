@@ -275,7 +275,14 @@ def test_to_env_action_is_the_clipped_affine_map_bit_for_bit():
         action = (rng.standard_normal(5) * rng.choice([1e-8, 0.1, 1.0, 3.0, 1e6])).astype(np.float32)
         if k % 5 == 0:
             action[rng.integers(5)] = rng.choice([-1.0, 1.0, -0.0, 0.0, np.nan, np.inf, -np.inf])
-        expected = (low + (np.clip(action.astype(np.float64), -1.0, 1.0) + 1.0) * half).astype(space.dtype)
-        got = gm.to_env_action(action)
-        assert got.dtype == expected.dtype and got.shape == expected.shape
-        assert got.tobytes() == expected.tobytes()
+        with np.errstate(over="ignore"):  # float16 overflows to inf, as intended
+            inputs = [action, action.astype(np.float64), action.astype(np.float16), action.tolist()]
+        if k % 50 == 0:  # other dtypes go through float64
+            ints = np.clip(np.nan_to_num(action, posinf=9.0, neginf=-9.0), -9.0, 9.0).astype(np.int64)
+            inputs += [ints, action > 0, np.float64(2.0) * action]
+        for given in inputs:
+            as64 = np.asarray(given).astype(np.float64)
+            expected = (low + (np.clip(as64, -1.0, 1.0) + 1.0) * half).astype(space.dtype)
+            got = gm.to_env_action(given)
+            assert got.dtype == expected.dtype and got.shape == expected.shape
+            assert got.tobytes() == expected.tobytes()

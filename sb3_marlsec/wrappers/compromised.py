@@ -33,8 +33,8 @@ from pettingzoo.utils.env import AECEnv, ParallelEnv
 from sb3_marlsec.envs import default_team_agents
 from sb3_marlsec.envs.state import check_snapshots
 from sb3_marlsec.teams import Team, as_team
-from sb3_marlsec.teams.base import action_masks, mask_kwargs
-from sb3_marlsec.type_aliases import Action, AgentID, Transition
+from sb3_marlsec.teams.base import action_masks
+from sb3_marlsec.type_aliases import Action, AgentID, MaskDict, Transition
 from sb3_marlsec.wrappers.objectives import Objective, make_objective
 from sb3_marlsec.wrappers.timing import Timing, make_timing
 
@@ -120,11 +120,13 @@ class CompromisedAgentEnv(gym.Env):
             low = self._agent_space.low.astype(np.float64)
             half_width = (self._agent_space.high.astype(np.float64) - low) / 2.0
             self._low_list, self._half_list = low.ravel().tolist(), half_width.ravel().tolist()
+            self._flat_box = len(self._agent_space.shape) == 1
         self.metadata = {"render_modes": list(getattr(env, "metadata", {}).get("render_modes", []))}
         self.render_mode = getattr(env, "render_mode", None)
         self._timing_rng = np.random.default_rng()
         self._obs: dict[AgentID, np.ndarray] | None = None
         self._infos: dict[AgentID, dict[str, Any]] = {}
+        self._masks: MaskDict | None = None  # action_masks(self._infos), read twice per step
         self._team_actions: dict[AgentID, Action] = {}
         self._attack_now = False
         self._episode_steps = self._episode_m_steps = 0
@@ -175,7 +177,7 @@ class CompromisedAgentEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._obs is None:
             raise RuntimeError("call reset() before step(), and again after an episode ends")
-        mask = self._infos.get(self.compromised, {}).get("action_mask")
+        mask = self._masks.get(self.compromised) if self._masks else None
         env_action = self.to_env_action(action, mask)
         attacked = self._attack_now
         if self._gated and attacked:  # the attacker's gate decides at the steps the budget offers
@@ -198,12 +200,13 @@ class CompromisedAgentEnv(gym.Env):
             for agent, value in transition.rewards.items():
                 rewards[agent] += float(value)
             infos = transition.infos
-            for agent in self.team_agents:
-                agent_info = infos.get(agent)
-                agent_cost = agent_info.get("cost") if agent_info else None  # MPE infos are empty
-                if agent_cost is not None:
-                    has_cost = True
-                    cost += float(agent_cost)
+            if any(infos.values()):  # MPE's infos are empty dicts
+                for agent in self.team_agents:
+                    agent_info = infos.get(agent)
+                    agent_cost = agent_info.get("cost") if agent_info else None
+                    if agent_cost is not None:
+                        has_cost = True
+                        cost += float(agent_cost)
             attacked = False
             if done or self._decision_step():
                 break
@@ -232,17 +235,17 @@ class CompromisedAgentEnv(gym.Env):
         self.team.reset(seed=team_seed)
         self.objective.reset()
         self.timing.reset(self._timing_rng)
-        self._obs, self._infos = obs, infos
+        self._obs, self._infos, self._masks = obs, infos, action_masks(infos)
         self._last_m_obs = obs[self.compromised]
         self._episode_steps = self._episode_attacked = self._episode_m_steps = 0
-        self._team_actions = self._team_act(obs, infos)
+        self._team_actions = self._team_act(obs)
 
     def _decision_step(self) -> bool:
         """Decide whether ``m`` is attacked now; True if this step is shown to the attacker."""
         if self._obs is None or self.compromised not in self._obs:
             self._attack_now = False
             return False
-        self._attack_now = self.timing.should_attack(self._obs, self._team_actions, action_masks(self._infos))
+        self._attack_now = self.timing.should_attack(self._obs, self._team_actions, self._masks)
         return self._attack_now or self.timing.rate == 0.0
 
     def _advance(self, env_action: Action | None) -> tuple[bool, Transition, bool]:
@@ -286,13 +289,15 @@ class CompromisedAgentEnv(gym.Env):
         else:
             live = [a for a in next_obs if not (terms.get(a, False) or truncs.get(a, False))]
             self._obs = {a: next_obs[a] for a in live} if len(live) < len(next_obs) else next_obs
-            self._infos = infos
-            self._team_actions = self._team_act(self._obs, infos)
+            self._infos, self._masks = infos, action_masks(infos)
+            self._team_actions = self._team_act(self._obs)
         return done, transition, terminated
 
-    def _team_act(self, obs: dict[AgentID, np.ndarray], infos: dict[AgentID, Any]) -> dict[AgentID, Action]:
-        """The team's actions, given the env's action masks where it has them."""
-        return self.team.act(obs, **mask_kwargs(infos))
+    def _team_act(self, obs: dict[AgentID, np.ndarray]) -> dict[AgentID, Action]:
+        """The team's actions, given the env's action masks where it has them (as ``mask_kwargs``: teams
+        that do not take the keyword keep working on envs without masks)."""
+        masks = self._masks
+        return self.team.act(obs, action_masks=masks) if masks else self.team.act(obs)
 
     def _view(self, m_obs: np.ndarray) -> np.ndarray:
         """What the attacker observes: ``m``'s observation, with a learned timing's budget features."""
@@ -305,7 +310,7 @@ class CompromisedAgentEnv(gym.Env):
         """Map an attacker action (``Box(-1, 1)``) to the compromised agent's env action (see the module
         docstring); ``mask`` marks the allowed actions of a ``Discrete`` agent. With a learned timing the
         first entry is the gate and is skipped here."""
-        action = np.asarray(action, dtype=np.float64)
+        action = np.asarray(action)
         if action.shape != self.action_space.shape:
             raise ValueError(f"action has shape {action.shape}, expected {self.action_space.shape}")
         if self._gated:
@@ -313,13 +318,17 @@ class CompromisedAgentEnv(gym.Env):
         space = self._agent_space
         if isinstance(space, spaces.Box):
             # low + (clip(action, -1, 1) + 1) * half_width, entry by entry in float64 as NumPy does it, on
-            # Python floats (five NumPy calls on five numbers cost more than the arithmetic); NaN stays NaN
+            # Python floats (five NumPy calls on five numbers cost more than the arithmetic): ``tolist``
+            # gives a float array's values exactly as doubles; the clip keeps NaN and -0.0 as np.clip does
+            if action.dtype.char not in "efd":  # half, single, double: ``tolist`` is exact
+                action = action.astype(np.float64)
             mapped = [
-                low + (min(max(x, -1.0), 1.0) + 1.0) * half
+                low + ((-1.0 if x < -1.0 else 1.0 if x > 1.0 else x) + 1.0) * half
                 for x, low, half in zip(action.ravel().tolist(), self._low_list, self._half_list, strict=True)
             ]
-            return np.array(mapped, dtype=space.dtype).reshape(space.shape)
-        logits = action.copy()
+            result = np.array(mapped, dtype=space.dtype)
+            return result if self._flat_box else result.reshape(space.shape)
+        logits = action.astype(np.float64)
         if mask is not None:
             logits[~np.asarray(mask, dtype=bool)] = -np.inf
         return int(space.start + int(np.argmax(logits)))
