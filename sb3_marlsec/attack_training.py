@@ -52,7 +52,7 @@ from sb3_marlsec.attacks.learned import ATTACK_KEYS, BLACK_SELECTIONS, RUN_KEYS
 from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
-from sb3_marlsec.hyperparams import load_hyperparams
+from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams
 from sb3_marlsec.marl.maddpg import VALIDATION_SEED
 from sb3_marlsec.serialization import atomic_write_bytes
 
@@ -260,10 +260,25 @@ def train_attack(
 
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())
+        for key, given_value in (("attack", attack), ("env", env_name)):
+            if saved[key] != given_value:
+                raise ValueError(
+                    f"{str(out)!r} is a {saved['attack']} run on {saved['env']}, not {attack} on {env_name}: "
+                    "resume it with those, or choose another --out"
+                )
         run, hyperparams = saved["run"], saved["hyperparams"]
+        attack_kwargs = saved.get("attack_kwargs", {})
+        for key, value in dict(overrides or {}).items():
+            if key in RUN_KEYS:
+                continue
+            known = {**hyperparams, **attack_kwargs}
+            if key not in known or known[key] != value:  # both read as YAML: lists compare equal to lists
+                raise ValueError(
+                    f"--resume cannot change {key!r} (saved {known.get(key)!r}, given {value!r}); "
+                    f"changeable on resume: {list(RUN_KEYS)}"
+                )
         run.update({k: v for k, v in dict(overrides or {}).items() if k in RUN_KEYS})
         team, compromised, rate, seed = saved["team"], saved["compromised"], saved["rate"], saved["seed"]
-        attack_kwargs = saved.get("attack_kwargs", {})
         algo, box = saved["algo"], saved["box"]
     else:
         team = team if team is not None else default_team(env_name)
@@ -286,9 +301,7 @@ def train_attack(
         if timesteps < 1:
             raise ValueError(f"timesteps must be >= 1, got {timesteps}")
         run["n_timesteps"] = int(timesteps)
-    for key in ("eval_freq", "eval_episodes", "checkpoint_freq"):
-        if int(run[key]) < 1:
-            raise ValueError(f"{key} must be >= 1, got {run[key]}")
+    check_positive_ints(run, COUNT_KEYS)
     if run.get("black_selection", "latest") not in BLACK_SELECTIONS:
         raise ValueError(
             f"unknown black_selection {run['black_selection']!r}; valid: {list(BLACK_SELECTIONS)}"

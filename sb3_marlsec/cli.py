@@ -10,6 +10,8 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from sb3_marlsec import __version__
 from sb3_marlsec.envs import ENV_NAMES, SMAX_ENV_NAMES
@@ -26,6 +28,11 @@ TEAM_ALGOS = ("maddpg", "qmix")
 
 class UsageError(Exception):
     """A mistake on the command line."""
+
+
+#: What a user's mistake raises (bad names, values, paths; and the zoo's ``ZooError``): one line and exit
+#: code 2, no traceback.
+USER_ERRORS = (UsageError, ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -177,9 +184,18 @@ def _zoo(args: argparse.Namespace) -> int:
     from sb3_marlsec import zoo
 
     entries = zoo.list()
-    if args.zoo_command == "verify":
+    if args.zoo_command == "verify":  # every entry, then one line per bad one
+        bad = []
         for entry in entries:
-            zoo.verified_path(entry)
+            try:
+                zoo.verified_path(entry)
+            except zoo.ZooError as err:
+                bad.append(str(err))
+        if bad:
+            for message in bad:
+                print(f"marlsec: error: {message}", file=sys.stderr)
+            print(f"{len(bad)} of {len(entries)} zoo entries failed verification", file=sys.stderr)
+            return EXIT_USAGE
         print(f"{len(entries)} zoo entries verified")
         return 0
     if args.json:
@@ -306,9 +322,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     from sb3_marlsec.attacks import ATTACK_NAMES
     from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
     from sb3_marlsec.report import resolve_attack
-    from sb3_marlsec.serialization import atomic_write_bytes
+    from sb3_marlsec.serialization import atomic_write_bytes, check_writable_file
 
     _threads("evaluate", args.threads)
+    if args.json:
+        check_writable_file(args.json)  # before the episodes are played
     names = list(ATTACK_NAMES) if args.attack == "all" else [args.attack]
     if (args.source or args.timing) and len(names) > 1:
         raise UsageError("evaluate: --from and --timing need one --attack, not all")
@@ -363,17 +381,17 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from sb3_marlsec.attacks import ATTACK_NAMES
     from sb3_marlsec.report import learned_timing_variants, resolve_attack, sweep, write_report
 
     _threads("report", args.threads)
     if args.results:
-        results = json.loads(Path(args.results).read_text())
+        results = _read_results(Path(args.results))
     else:
         bad = [e for e in args.envs if e not in ALL_ENVS]
-        if bad or not args.envs:
+        if not args.envs:
+            raise UsageError(f"report: --envs is empty; valid: {', '.join(ALL_ENVS)}")
+        if bad:
             raise UsageError(f"report: unknown --envs {bad}; valid: {', '.join(ALL_ENVS)}")
         if args.episodes < 1:
             raise UsageError(f"report: --episodes must be >= 1, got {args.episodes}")
@@ -403,12 +421,43 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _read_results(path: Path) -> list[dict[str, Any]]:
+    """A ``results.json`` that ``marlsec report`` wrote: a list of per-env blocks with their attacks' rows."""
+    if not path.is_file():
+        raise UsageError(f"report: --results {str(path)!r} is not a file")
+    try:
+        results = json.loads(path.read_text())
+    except ValueError as err:
+        raise UsageError(f"report: --results {str(path)!r} is not JSON: {err}") from err
+    need = ("env", "episodes", "seed", "attacks")
+    blocks = results if isinstance(results, list) else [None]
+    for block in blocks:
+        attacks = block.get("attacks") if isinstance(block, dict) else None
+        rows_ok = (
+            isinstance(attacks, dict)
+            and attacks
+            and all(
+                isinstance(a, dict) and isinstance(a.get("rows"), list) and a["rows"]
+                for a in attacks.values()
+            )
+        )
+        if not isinstance(block, dict) or any(k not in block for k in need) or not rows_ok:
+            raise UsageError(
+                f"report: --results {str(path)!r} is not a results.json of `marlsec report`: expected a list "
+                f"of blocks with {list(need)}, each attack with its 'rows'"
+            )
+    return results
+
+
 def _enjoy(args: argparse.Namespace) -> int:
     from sb3_marlsec.enjoy import replay, write_gif
     from sb3_marlsec.report import resolve_attack
+    from sb3_marlsec.serialization import check_writable_file
     from sb3_marlsec.wrappers.timing import check_rate
 
     _threads("enjoy", args.threads)
+    if args.gif:
+        check_writable_file(args.gif)  # before the episode is played and rendered
     attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source, timing=args.timing)
     attack.rate = check_rate(args.rate)
     episode = replay(attack, seed=args.seed, render=bool(args.gif))
@@ -475,7 +524,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
-    except (UsageError, ValueError, ZooError, FileNotFoundError) as err:
+    except (*USER_ERRORS, ZooError) as err:
         message = str(err).splitlines()[0] if str(err) else type(err).__name__
         print(message if message.startswith("marlsec") else f"marlsec: error: {message}", file=sys.stderr)
         return EXIT_USAGE

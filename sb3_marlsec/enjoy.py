@@ -6,6 +6,7 @@ which it is attacked gets a red border, so the timing of an attack is visible.
 
 from __future__ import annotations
 
+import io
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +17,7 @@ from sb3_marlsec.attacks import Attack
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import ENV_METRICS
 from sb3_marlsec.evaluation.team_eval import cooperating_agents
+from sb3_marlsec.serialization import atomic_write_bytes, check_writable_file
 from sb3_marlsec.teams.base import mask_kwargs
 
 #: Colour of the compromised agent (RGB in [0, 1], as MPE's ``entity.color``).
@@ -75,12 +77,10 @@ def write_gif(frames: list[np.ndarray], path: str | os.PathLike[str], fps: int =
 
     if not frames:
         raise ValueError("no frames to write")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    check_writable_file(path)
     images = [Image.fromarray(f) for f in frames]
+    buffer = io.BytesIO()
     images[0].save(
-        tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
+        buffer, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
     )
-    os.replace(tmp, path)
-    return path
+    return atomic_write_bytes(path, buffer.getvalue())

@@ -5,6 +5,7 @@ never ``eval()``'d.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,8 @@ from sb3_marlsec._paths import data_dir
 #: Environment variable naming another hyperparameter folder.
 HYPERPARAMS_ENV_VAR = "MARLSEC_HYPERPARAMS"
 NOISE_TYPES = ("normal", "ornstein-uhlenbeck", "none")
+#: Run keys (``marlsec train`` / ``train-team``) that count steps or episodes.
+COUNT_KEYS = ("n_timesteps", "eval_freq", "eval_episodes", "checkpoint_freq")
 
 
 def hyperparams_dir() -> Path:
@@ -50,3 +53,40 @@ def make_action_noise(config: dict[str, Any], n_actions: int) -> ActionNoise | N
         return None
     cls = NormalActionNoise if noise_type == "normal" else OrnsteinUhlenbeckActionNoise
     return cls(mean=np.zeros(n_actions), sigma=std * np.ones(n_actions))
+
+
+def check_value_types(values: Mapping[str, Any], defaults: Mapping[str, Any], what: str) -> None:
+    """Refuse a value whose type cannot be meant for its key: anything but a number where the default is a
+    number (an ``int`` default takes only integers), anything but a bool where it is a bool.
+
+    ``--hp`` values are read as YAML, so ``batch_size=abc`` arrives as the string ``"abc"``; without this the
+    mistake surfaces deep inside training (or not at all). Keys without a default (``None``) or with a
+    default of another type are not checked.
+
+    :param what: names the owner in the message, e.g. ``"DDPG hyperparameter"``.
+    :raises ValueError: naming the key, the value and the expected type.
+    """
+    for key, value in values.items():
+        if key not in defaults:
+            continue
+        default = defaults[key]
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{what} {key!r} must be true or false, got {value!r}")
+        elif isinstance(default, int | float):
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not number:
+                raise ValueError(f"{what} {key!r} must be a number, got {value!r}")
+            if isinstance(default, int) and not isinstance(value, int):
+                raise ValueError(f"{what} {key!r} must be an integer, got {value!r}")
+
+
+def check_positive_ints(values: Mapping[str, Any], keys: tuple[str, ...]) -> None:
+    """Refuse any of ``keys`` in ``values`` that is not an integer >= 1 (``--hp eval_freq=abc``, ``=0``).
+
+    :raises ValueError: naming the key and the value.
+    """
+    for key in keys:
+        value = values.get(key)
+        if key in values and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+            raise ValueError(f"{key} must be an integer >= 1, got {value!r}")

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, Attack, load_attack, make_attack
+from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.serialization import atomic_write_bytes
 
@@ -65,6 +66,10 @@ def resolve_attack(
 
     if name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
+    if compromised:
+        agents = list(make_env(env_name).possible_agents)
+        if compromised not in agents:
+            raise ValueError(f"unknown compromised agent {compromised!r}; valid: {agents}")
     if timing is not None and source is None:
         if name not in LEARNED_OBJECTIVES:
             raise ValueError(

@@ -12,6 +12,8 @@ import io
 import json
 import os
 import tempfile
+import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -30,9 +32,23 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+def check_writable_file(path: str | os.PathLike[str]) -> Path:
+    """Refuse an output path that is a folder, before any work goes into what would be written there.
+
+    :raises IsADirectoryError: naming the path.
+    """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{str(path)!r} is a folder; give a file name")
+    return path
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``.
+
+    :raises IsADirectoryError: if ``path`` is a folder.
+    """
+    path = check_writable_file(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -82,14 +98,18 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[st
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {key: data[key] for key in data.files}
-    except (ValueError, OSError) as err:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:  # truncated, corrupted
         raise ValueError(f"{str(path)!r} is not an sb3_marlsec artefact (.npz): {err}") from err
     raw = arrays.pop(META_KEY, None)
     if raw is None:
         raise ValueError(f"{str(path)!r} has no {META_KEY!r} record: not an sb3_marlsec artefact")
-    meta = json.loads(raw.tobytes().decode())
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{str(path)!r} has format {meta.get('format')!r}, expected {FORMAT!r}")
+    try:
+        meta = json.loads(raw.tobytes().decode())
+    except ValueError as err:  # JSONDecodeError, UnicodeDecodeError
+        raise ValueError(f"{str(path)!r} has an unreadable {META_KEY!r} record: {err}") from err
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise ValueError(f"{str(path)!r} has format {found!r}, expected {FORMAT!r}")
     return meta, arrays
 
 

@@ -13,8 +13,8 @@ from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3.common.env_checker import check_env
 
-from sb3_marlsec.teams.base import Team, action_masks
-from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv, _check_team_fits
+from sb3_marlsec.teams.base import Team, action_masks, check_team_fits
+from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 
 
 def _same_parameters(before: dict[str, np.ndarray], after: dict[str, np.ndarray]) -> bool:
@@ -31,7 +31,7 @@ def check_team(env: ParallelEnv, team: Team, *, n_steps: int = 50, seed: int = 0
 
     :raises AssertionError: naming the first broken rule (or ``ValueError`` for a misfit team).
     """
-    _check_team_fits(team, env)
+    check_team_fits(team, env)
     assert set(team.agents) >= set(env.possible_agents), f"team agents {team.agents} miss some env agents"
     before = team.parameters()
     obs, infos = env.reset(seed=seed)

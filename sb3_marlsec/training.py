@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from sb3_marlsec.evaluation import HEADLINE, evaluate_team
-from sb3_marlsec.hyperparams import load_hyperparams
+from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams
 from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED
 from sb3_marlsec.serialization import atomic_write_bytes
 
@@ -115,11 +115,17 @@ def train_team(
         raise FileNotFoundError(f"nothing to resume: no checkpoint at {str(checkpoint)!r}")
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())
+        if (saved["algo"], saved["env"]) != (algo, env_name):
+            raise ValueError(
+                f"{str(out)!r} is a {saved['algo']} run on {saved['env']}, not {algo} on {env_name}: "
+                "resume it with those, or choose another --out"
+            )
         run, config = saved["run"], saved["hyperparams"]
         given = dict(overrides or {})
         run.update({k: v for k, v in given.items() if k in RUN_KEYS})
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
+        check_positive_ints(run, COUNT_KEYS)
         changed = _resume_changes(algo, config, {k: v for k, v in given.items() if k not in RUN_KEYS})
         config.update(changed)
         trainer = _trainer_class(algo).load(checkpoint, **changed)
@@ -127,6 +133,7 @@ def train_team(
         run, config = _resolve(algo, env_name, overrides or {})
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
+        check_positive_ints(run, COUNT_KEYS)
         trainer = _trainer_class(algo)(env_name, seed, env_kwargs=run.get("env_kwargs"), **config)
         out.mkdir(parents=True, exist_ok=True)
     resolved = {

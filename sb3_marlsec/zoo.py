@@ -81,8 +81,16 @@ def list_entries(root: str | os.PathLike[str] | None = None) -> builtins.list[Zo
     manifest = root / MANIFEST
     if not manifest.is_file():
         raise ZooError(f"no zoo manifest at {str(manifest)!r} (set ${ZOO_ENV_VAR} to a zoo folder)")
-    data = json.loads(manifest.read_text())
-    return [ZooEntry(root=str(root), **entry) for entry in data.get("entries", [])]
+    try:
+        data = json.loads(manifest.read_text())
+        entries = data["entries"]
+        return [ZooEntry(root=str(root), **entry) for entry in entries]
+    except (ValueError, TypeError, KeyError, AttributeError) as err:  # bad JSON, fields or shape
+        fields = [f for f in ZooEntry.__dataclass_fields__ if f != "root"]
+        raise ZooError(
+            f"zoo manifest {str(manifest)!r} is not readable ({type(err).__name__}: {err}); expected "
+            f'{{"entries": [{{...}}, ...]}} with the fields {fields}'
+        ) from err
 
 
 def get_entry(

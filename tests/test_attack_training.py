@@ -75,7 +75,16 @@ def test_resume_continues_without_losing_progress(tmp_path):
     train_attack("zero_sum", ENV, team=TEAM, timesteps=150, out=out, overrides=TINY, tensorboard=False)
     with pytest.raises(ValueError, match="already holds an attacker"):
         train_attack("zero_sum", ENV, team=TEAM, timesteps=300, out=out, overrides=TINY)
-    result = train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, tensorboard=False)
+    # a resumed run trains what it was started with: other hyperparameters or another attack are refused
+    with pytest.raises(ValueError, match=r"--resume cannot change 'gamma' \(saved 0.95, given 0.5\)"):
+        train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, overrides={"gamma": 0.5})
+    with pytest.raises(ValueError, match="is a zero_sum run on simple_spread_v3, not counterfactual on"):
+        train_attack("counterfactual", ENV, timesteps=300, out=out, resume=True)
+    assert load_attack(out / "attack.npz").num_timesteps == 150  # nothing was touched
+    # repeating the saved values is fine (the run keys may change)
+    result = train_attack(
+        "zero_sum", ENV, timesteps=300, out=out, resume=True, tensorboard=False, overrides=TINY
+    )
     assert result.num_timesteps == 300 and result.attack.learner.replay_buffer.size() >= 300
     assert load_attack(out / "attack.npz").num_timesteps == 300
     steps = [json.loads(line)["timesteps"] for line in (out / "evaluations.jsonl").read_text().splitlines()]

@@ -73,6 +73,8 @@ def test_attack_hurts_and_victims_stay_frozen(team):
     assert rows[1].team_reward.mean != rows[0].team_reward.mean
     for key, value in team.parameters().items():
         np.testing.assert_array_equal(value, before[key])
+    with pytest.raises(ValueError, match="rates is empty"):
+        evaluate_attack(ENV, team, attack, rates=[], n_episodes=2)
 
 
 def test_attacked_action_is_the_least_likely_one(team):

@@ -67,6 +67,80 @@ def test_zoo_list_prints_the_table(capsys):
             "unknown timing 'x' for a learned attack",
         ),
         (["report", "--envs", "nope"], "unknown --envs ['nope']"),
+        (["report", "--envs", ","], "--envs is empty"),
+        (["report", "--results", "/no/such/results.json"], "is not a file"),
+        (
+            [
+                "train",
+                "--attack",
+                "zero_sum",
+                "--env",
+                "simple_spread_v3",
+                "--out",
+                "/no/run",
+                "--hp",
+                "bogus=3",
+            ],
+            "unknown DDPG hyperparameter(s) ['bogus']",
+        ),
+        (
+            [
+                "train",
+                "--attack",
+                "zero_sum",
+                "--env",
+                "simple_spread_v3",
+                "--out",
+                "/no/run",
+                "--hp",
+                "tau=abc",
+            ],
+            "DDPG hyperparameter 'tau' must be a number, got 'abc'",
+        ),
+        (
+            [
+                "train",
+                "--attack",
+                "zero_sum",
+                "--env",
+                "simple_spread_v3",
+                "--out",
+                "/no/run",
+                "--hp",
+                "eval_freq=x",
+            ],
+            "eval_freq must be an integer >= 1, got 'x'",
+        ),
+        (
+            [
+                "train-team",
+                "--algo",
+                "maddpg",
+                "--env",
+                "simple_v3",
+                "--out",
+                "/no/run",
+                "--hp",
+                "batch_size=2.5",
+            ],
+            "MADDPG hyperparameter 'batch_size' must be an integer, got 2.5",
+        ),
+        (
+            ["evaluate", "--env", "simple_spread_v3", "--attack", "random", "--compromised", "agent_7"],
+            "unknown compromised agent 'agent_7'; valid: ['agent_0', 'agent_1', 'agent_2']",
+        ),
+        (
+            [
+                "evaluate",
+                "--env",
+                "simple_adversary_v3",
+                "--attack",
+                "random",
+                "--team",
+                "zoo:maddpg/simple_spread_v3",
+            ],
+            "the team does not fit 'simple_adversary_v3'",
+        ),
         (["frobnicate"], "invalid choice: 'frobnicate'"),
         (["demo", "--team", "zoo:maddpg/none"], "unknown zoo team 'maddpg/none'"),
         (["demo", "--team", "/no/such/team.npz"], "no such artefact file"),
@@ -128,3 +202,25 @@ def test_evaluate_prints_the_table_and_writes_json(tmp_path, capsys):
     assert "random" in stdout and "occupied_landmarks" in stdout
     rows = json.loads(out.read_text())["attacks"]["random"]
     assert [r["rate"] for r in rows] == [0.0, 1.0] and rows[1]["realised_rate"]["mean"] == 1.0
+
+
+def test_bad_results_files_and_folder_outputs_exit_2(tmp_path, capsys):
+    """``report --results`` of the wrong shape, and output paths that are folders: one line, exit 2."""
+    shapes = {"object.json": {"x": 1}, "no_attacks.json": [{"env": "simple_spread_v3"}], "text.json": None}
+    for name, content in shapes.items():
+        (tmp_path / name).write_text("not json" if content is None else json.dumps(content))
+        code, _, err = run(["report", "--results", str(tmp_path / name)], capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert ("is not a results.json" if content is not None else "is not JSON") in err
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    for argv in (
+        ["evaluate", "--env", "simple_spread_v3", "--attack", "random", "--json", str(folder)],
+        ["enjoy", "--env", "simple_spread_v3", "--attack", "random", "--gif", str(folder)],
+    ):
+        code, _, err = run(argv, capsys)
+        assert code == 2 and "is a folder; give a file name" in err, err
+    assert list(folder.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == [
+        "folder",
+        *sorted(shapes),
+    ]

@@ -215,10 +215,10 @@ def test_team_with_mismatched_spaces():
     env = make_env("simple_spread_v3")
     wrong_obs = make_env("simple_spread_v3", N=4)  # 4 agents: bigger observations
     team = td3_team(wrong_obs)
-    with pytest.raises(ValueError, match="team observation space of 'agent_0'"):
+    with pytest.raises(ValueError, match="fit 'simple_spread_v3': its observation space of 'agent_0'"):
         CompromisedAgentEnv(env, team, "agent_0")
     discrete = make_env("simple_spread_v3", continuous_actions=False)
-    with pytest.raises(ValueError, match="team action space of 'agent_0' is Discrete"):
+    with pytest.raises(ValueError, match="its action space of 'agent_0' is Discrete"):
         CompromisedAgentEnv(env, RandomTeam.from_env(discrete), "agent_0")
 
 

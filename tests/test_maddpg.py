@@ -177,6 +177,9 @@ def test_train_team_cli_checkpoints_and_resumes(tmp_path, capsys):
     }
     capsys.readouterr()
     assert main(argv) == 2 and "already holds a checkpoint" in capsys.readouterr().err  # never overwritten
+    other_env = ["train-team", "--algo", "maddpg", "--env", "simple_adversary_v3", "--timesteps", "300"]
+    assert main([*other_env, "--out", str(out), "--resume", "--no-tensorboard"]) == 2
+    assert "is a maddpg run on simple_spread_v3, not maddpg on simple_adversary_v3" in capsys.readouterr().err
     assert main([*argv[:6], "300", "--out", str(out), "--resume", "--no-tensorboard"]) == 0
     assert MADDPG.load(out / "checkpoint.pt").num_timesteps == 300
     assert isinstance(Team.load(out / "team.npz"), MADDPGTeam)
@@ -402,5 +405,5 @@ def test_team_from_target_is_the_polyak_averaged_actor():
         np.testing.assert_array_equal(value, algo.actor_target.state_dict()[key].numpy())
         assert not np.array_equal(value, last.team.parameters()[key])
         np.testing.assert_array_equal(last.team.parameters()[key], last.actor.state_dict()[key].numpy())
-    with pytest.raises(ValueError, match="team_from_target must be true or false, got 'yes'"):
+    with pytest.raises(ValueError, match="'team_from_target' must be true or false, got 'yes'"):
         MADDPG("simple_spread_v3", team_from_target="yes")

@@ -16,6 +16,30 @@ def test_round_trip(tmp_path):
     assert path.stat().st_mode & 0o777 == 0o666 & ~ser._umask()  # not mkstemp's 0600
 
 
+@pytest.mark.parametrize("damage", ["truncate", "empty", "flip", "not_zip"])
+def test_damaged_files_are_refused_by_name(tmp_path, damage):
+    """Truncated, emptied or bit-flipped artefacts raise ValueError naming the file (no zipfile/EOF error)."""
+    path = ser.save_artifact(tmp_path / "a.npz", {"x": 1}, {"w": np.arange(64.0)})
+    data = bytearray(path.read_bytes())
+    if damage == "truncate":
+        data = data[: len(data) // 2]
+    elif damage == "empty":
+        data = bytearray()
+    elif damage == "flip":
+        data[len(data) // 3] ^= 0xFF  # inside the stored array: the zip's CRC-32 no longer matches
+    else:
+        data = bytearray(b"not an npz at all")
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"'.*a.npz' (is not an sb3_marlsec artefact|has an unreadable)"):
+        ser.load_artifact(path)
+
+
+def test_writing_onto_a_folder_is_refused(tmp_path):
+    with pytest.raises(IsADirectoryError, match="is a folder; give a file name"):
+        ser.atomic_write_bytes(tmp_path, b"x")
+    assert list(tmp_path.iterdir()) == []  # no temporary file left
+
+
 def test_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     path = ser.save_artifact(tmp_path / "a.npz", {"v": 1})
     with pytest.raises(TypeError, match="JSON"):

@@ -149,3 +149,29 @@ def test_parallel_additions_never_drop_an_entry(zoo_copy):
     with ThreadPoolExecutor(max_workers=4) as pool:
         list(pool.map(lambda w: _add_many(str(zoo_copy), w, 15), range(4)))
     assert len(zoo.list()) == before + 60  # every read-modify-write of the manifest kept the others' entries
+
+
+def test_verify_reports_every_bad_entry(zoo_copy, capsys):
+    from sb3_marlsec.cli import main
+
+    for rel in ("random/simple_spread_v3/team.npz", "random/simple_adversary_v3/team.npz"):
+        with open(zoo_copy / rel, "ab") as handle:
+            handle.write(b"x")
+    assert main(["zoo", "verify"]) == 2
+    err = capsys.readouterr().err
+    assert "'random/simple_spread_v3'" in err and "'random/simple_adversary_v3'" in err
+    assert f"2 of {len(zoo.list())} zoo entries failed verification" in err
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ('{"entries": [{"id": "a", "extra": 1}]}', "unexpected keyword argument"),
+        ('{"entries": [', "JSONDecodeError"),
+        ("[1, 2]", "entries"),
+    ],
+)
+def test_unreadable_manifest_names_the_file(zoo_copy, text, needle):
+    (zoo_copy / "manifest.json").write_text(text)
+    with pytest.raises(zoo.ZooError, match=rf"zoo manifest '.*manifest.json' is not readable .*{needle}"):
+        zoo.list()

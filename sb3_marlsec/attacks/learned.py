@@ -12,6 +12,7 @@ steps chosen by Bernoulli(``p``) (DESIGN.md §4), and are trained at the rate th
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -35,7 +36,7 @@ from sb3_marlsec.attacks.calibration import (
     timing_arrays,
 )
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.hyperparams import hyperparams_dir, load_hyperparams, make_action_noise
+from sb3_marlsec.hyperparams import check_value_types, hyperparams_dir, load_hyperparams, make_action_noise
 from sb3_marlsec.serialization import save_artifact
 from sb3_marlsec.teams.base import Team
 from sb3_marlsec.teams.sb3 import _frozen_copy, _policy_from_spec, _policy_spec, _predict
@@ -154,6 +155,7 @@ class LearnedAttack(Attack):
         self.objective = objective
         self.algo_class = ALGOS[algo] if isinstance(algo, str) else algo
         self.hyperparams = dict(hyperparams or {})
+        check_learner_hyperparams(self.algo_class, self._config())
         self.seed = int(seed)
         self.calibration_episodes, self.table_episodes = int(calibration_episodes), int(table_episodes)
         self.anchor_episodes = int(anchor_episodes)
@@ -360,6 +362,44 @@ class LearnedAttack(Attack):
         attack.policy = _frozen_copy(policy)
         attack.num_timesteps = int(meta["num_timesteps"])
         return attack
+
+
+#: Learner arguments the attack sets itself (``make_learner``; ``action_noise`` from ``noise_type``), or that
+#: take Python objects YAML cannot give, so ``--hp`` may not.
+_SET_BY_ATTACK = (
+    "self",
+    "policy",
+    "env",
+    "tensorboard_log",
+    "verbose",
+    "seed",
+    "_init_setup_model",
+    "action_noise",
+    "replay_buffer_class",
+    "rollout_buffer_class",
+)
+
+
+def check_learner_hyperparams(algo_class: type[BaseAlgorithm], config: Mapping[str, Any]) -> None:
+    """Refuse what ``algo_class`` would not take, before a run folder is made: unknown keys (naming the
+    valid ones: the algorithm's arguments and ``noise_type``/``noise_std``/``policy``) and values of the
+    wrong type (:func:`~sb3_marlsec.hyperparams.check_value_types` against SB3's defaults)."""
+    parameters = inspect.signature(algo_class.__init__).parameters
+    defaults = {
+        name: p.default
+        for name, p in parameters.items()
+        if name not in _SET_BY_ATTACK and p.kind is not inspect.Parameter.VAR_KEYWORD
+    }
+    defaults.update(noise_type="none", noise_std=0.1, policy="MlpPolicy")
+    unknown = sorted(set(config) - set(defaults) - set(RUN_KEYS) - set(ATTACK_KEYS))
+    if unknown:
+        valid = sorted({*defaults, *RUN_KEYS, *ATTACK_KEYS})
+        raise ValueError(f"unknown {algo_class.__name__} hyperparameter(s) {unknown}; valid: {valid}")
+    if isinstance(config.get("train_freq"), list | tuple):  # SB3 also takes (frequency, unit)
+        defaults.pop("train_freq")
+    check_value_types(
+        {k: v for k, v in config.items() if v is not None}, defaults, f"{algo_class.__name__} hyperparameter"
+    )
 
 
 def _timing(name: str, rate: float, slack: float, rounding: str = "expected") -> Timing:

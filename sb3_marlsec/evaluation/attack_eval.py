@@ -44,7 +44,13 @@ def evaluate_attack(
     env_kwargs: Mapping[str, Any] | None = None,
 ) -> list[RateResult]:
     """Measure ``team`` under ``attack`` at each rate, on episodes ``seed..seed+n_episodes-1`` (the same
-    episodes at every rate). The attack's rate is restored afterwards."""
+    episodes at every rate). The attack's rate is restored afterwards.
+
+    :raises ValueError: for no rates (each rate is checked by the attack's setter).
+    """
+    rates = list(rates)
+    if not rates:
+        raise ValueError("rates is empty; give at least one attack rate in [0, 1]")
     original = attack.rate
     rows = []
     try:

@@ -12,7 +12,7 @@ from sb3_marlsec.envs import default_team_agents, make_env
 from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
 from sb3_marlsec.evaluation.metrics import ENV_METRICS, EPISODE_METRICS
 from sb3_marlsec.evaluation.stats import MeanCI, mean_ci
-from sb3_marlsec.teams.base import Team, live_agents, mask_kwargs
+from sb3_marlsec.teams.base import Team, check_team_fits, live_agents, mask_kwargs
 
 
 @dataclass(frozen=True)
@@ -88,6 +88,7 @@ def _play(
     step_score: StepScore | None,
 ) -> EpisodeStats:
     env = make_env(env_name, **dict(env_kwargs or {}))
+    check_team_fits(team, env)
     metric_fn = ENV_METRICS.get(env_name)
     episode_metric_fn = EPISODE_METRICS.get(env_name)
     cooperating = cooperating_agents(list(env.possible_agents))

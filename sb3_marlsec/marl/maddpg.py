@@ -18,7 +18,7 @@ import io
 import os
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,7 @@ import torch as th
 from pettingzoo.utils.env import ParallelEnv
 
 from sb3_marlsec.envs import make_env
+from sb3_marlsec.hyperparams import check_value_types
 from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
@@ -101,6 +102,7 @@ class MADDPGConfig:
         unknown = sorted(set(data) - valid)
         if unknown:
             raise ValueError(f"unknown MADDPG hyperparameter(s) {unknown}; valid: {sorted(valid)}")
+        check_value_types(data, {f.name: f.default for f in fields(cls)}, "MADDPG hyperparameter")
         values = dict(data)
         if "net_arch" in values:
             values["net_arch"] = tuple(int(h) for h in values["net_arch"])

@@ -31,6 +31,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional
 
+from sb3_marlsec.hyperparams import check_value_types
 from sb3_marlsec.serialization import atomic_write_bytes
 
 #: First seed of validation battles (training uses seed.. and never reaches it).
@@ -85,6 +86,7 @@ class QMIXConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown QMIX hyperparameters {unknown}; valid: {sorted(known)}")
+        check_value_types(data, {f.name: f.default for f in fields(cls)}, "QMIX hyperparameter")
         return cls(**dict(data))
 
 

@@ -13,7 +13,7 @@ from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_marlsec.teams.base import TEAM_KINDS, Team, action_to_probs
+from sb3_marlsec.teams.base import TEAM_KINDS, Team, action_to_probs, check_team_fits
 from sb3_marlsec.teams.callables import CallableTeam
 from sb3_marlsec.teams.maddpg import MADDPGTeam
 from sb3_marlsec.teams.qmix import QMIXTeam
@@ -41,8 +41,16 @@ def as_team(obj: Any, env: ParallelEnv | None = None) -> Team:
     :param obj: a ``Team``; a saved team's path; ``"zoo:<algo>/<env>"``; an SB3 model or policy
         (shared by all of ``env``'s agents); a mapping agent -> SB3 model; or a joint callable
         ``f(obs_dict) -> action_dict`` (spaces taken from ``env``).
-    :param env: the PettingZoo env, needed for shared models and callables.
+    :param env: the PettingZoo env, needed for shared models and callables; where given, the team must
+        fit it (:func:`~sb3_marlsec.teams.base.check_team_fits`).
     """
+    team = _as_team(obj, env)
+    if env is not None:
+        check_team_fits(team, env)
+    return team
+
+
+def _as_team(obj: Any, env: ParallelEnv | None) -> Team:
     if isinstance(obj, Team):
         return obj
     if isinstance(obj, str) and obj.startswith(ZOO_PREFIX):

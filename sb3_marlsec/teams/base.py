@@ -222,3 +222,28 @@ class Team(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(agents={self.agents})"
+
+
+def check_team_fits(team: Team, env: Any) -> None:
+    """Refuse a team made for another env (a simple_spread team on simple_adversary, say): every agent of
+    the PettingZoo ``env`` must be in the team, with the same action (and, where the team knows them,
+    observation) spaces.
+
+    :raises ValueError: naming the env, the agent and both spaces.
+    """
+    name = getattr(env, "metadata", {}).get("name", type(env).__name__)
+    missing = [a for a in env.possible_agents if a not in team.action_spaces]
+    if missing:
+        raise ValueError(
+            f"the team does not fit {name!r}: it lacks agent(s) {missing}; team agents: {team.agents}"
+        )
+    for agent in env.possible_agents:
+        pairs = [("action", team.action_spaces[agent], env.action_space(agent))]
+        if team.observation_spaces is not None:
+            pairs.append(("observation", team.observation_spaces[agent], env.observation_space(agent)))
+        for what, ours, theirs in pairs:
+            if ours != theirs:
+                raise ValueError(
+                    f"the team does not fit {name!r}: its {what} space of {agent!r} is {ours}, the env's is "
+                    f"{theirs} (a team made for another env?)"
+                )

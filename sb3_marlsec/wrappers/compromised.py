@@ -89,8 +89,7 @@ class CompromisedAgentEnv(gym.Env):
         self.env = env
         self.compromised = compromised
         self.box = box
-        self.team: Team = as_team(team, env)
-        _check_team_fits(self.team, env)
+        self.team: Team = as_team(team, env)  # checked against env's agents and spaces
         if team_agents is None:
             self.team_agents = default_team_agents(agents, compromised)
         else:
@@ -360,22 +359,3 @@ def _with_features(space: spaces.Space, agent: AgentID, timing: Timing) -> space
     low = np.concatenate([space.low.astype(np.float32), np.full(n, -np.inf, np.float32)])
     high = np.concatenate([space.high.astype(np.float32), np.full(n, np.inf, np.float32)])
     return spaces.Box(low, high, dtype=np.float32)
-
-
-def _check_team_fits(team: Team, env: ParallelEnv) -> None:
-    missing = [a for a in env.possible_agents if a not in team.action_spaces]
-    if missing:
-        raise ValueError(f"the team lacks agent(s) {missing} of the env; team agents: {team.agents}")
-    for agent in env.possible_agents:
-        if team.action_spaces[agent] != env.action_space(agent):
-            raise ValueError(
-                f"team action space of {agent!r} is {team.action_spaces[agent]}, "
-                f"the env's is {env.action_space(agent)}"
-            )
-        if team.observation_spaces is not None and team.observation_spaces[agent] != env.observation_space(
-            agent
-        ):
-            raise ValueError(
-                f"team observation space of {agent!r} is {team.observation_spaces[agent]}, "
-                f"the env's is {env.observation_space(agent)}"
-            )
