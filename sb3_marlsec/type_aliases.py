@@ -18,7 +18,7 @@ ProbsDict = dict[AgentID, np.ndarray]
 MaskDict = Mapping[AgentID, np.ndarray]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Transition:
     """One step of the underlying Markov game, as seen by an attacker objective.
 
@@ -48,3 +48,35 @@ class Transition:
     compromised: AgentID
     team_agents: tuple[AgentID, ...]
     team_reward: float = field(default=0.0)
+
+    def __init__(
+        self,
+        obs: ObsDict,
+        actions: ActionDict,
+        original_action: Action,
+        rewards: Mapping[AgentID, float],
+        next_obs: ObsDict,
+        terminations: Mapping[AgentID, bool],
+        truncations: Mapping[AgentID, bool],
+        infos: Mapping[AgentID, dict[str, Any]],
+        attacked: bool,
+        compromised: AgentID,
+        team_agents: tuple[AgentID, ...],
+        team_reward: float = 0.0,
+    ) -> None:
+        # One per env step of G_m: the generated frozen ``__init__`` sets every field through
+        # ``object.__setattr__`` (twice the time of this one update); the instance is as frozen afterwards.
+        self.__dict__.update(
+            obs=obs,
+            actions=actions,
+            original_action=original_action,
+            rewards=rewards,
+            next_obs=next_obs,
+            terminations=terminations,
+            truncations=truncations,
+            infos=infos,
+            attacked=attacked,
+            compromised=compromised,
+            team_agents=team_agents,
+            team_reward=team_reward,
+        )

@@ -281,12 +281,15 @@ class CompromisedAgentEnv(gym.Env):
         self._episode_attacked += attacked
         if m in next_obs:
             self._last_m_obs = next_obs[m]
-        done = not self.env.agents or all(terms.get(a, False) or truncs.get(a, False) for a in actions)
         terminated = any(terms.values())
+        if terminated or any(truncs.values()):  # someone's episode ended (every step is checked)
+            done = not self.env.agents or all(terms.get(a, False) or truncs.get(a, False) for a in actions)
+            live = [a for a in next_obs if not (terms.get(a, False) or truncs.get(a, False))]
+        else:
+            done, live = not self.env.agents or not actions, next_obs
         if done:
             self._obs = None
         else:
-            live = [a for a in next_obs if not (terms.get(a, False) or truncs.get(a, False))]
             self._obs = {a: next_obs[a] for a in live} if len(live) < len(next_obs) else next_obs
             self._infos, self._masks = infos, action_masks(infos)
             self._team_actions = self._team_act(self._obs)
