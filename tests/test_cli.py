@@ -1,10 +1,14 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from sb3_marlsec.cli import main
+
+#: ``marlsec train`` into a folder that must not be made: its mistakes are refused before anything is written
+TRAIN_NOWHERE = ["train", "--attack", "zero_sum", "--env", "simple_spread_v3", "--out", "/no/run", "--hp"]
 
 
 def run(argv, capsys):
@@ -52,63 +56,22 @@ def test_zoo_list_prints_the_table(capsys):
             "timing 'learned' is for learned attacks",
         ),
         (
-            # refused before anything is written
-            [
-                "train",
-                "--attack",
-                "zero_sum",
-                "--env",
-                "simple_spread_v3",
-                "--out",
-                "/no/run",
-                "--hp",
-                "timing=x",
-            ],
+            [*TRAIN_NOWHERE, "timing=x"],
             "unknown timing 'x' for a learned attack",
         ),
         (["report", "--envs", "nope"], "unknown --envs ['nope']"),
         (["report", "--envs", ","], "--envs is empty"),
         (["report", "--results", "/no/such/results.json"], "is not a file"),
         (
-            [
-                "train",
-                "--attack",
-                "zero_sum",
-                "--env",
-                "simple_spread_v3",
-                "--out",
-                "/no/run",
-                "--hp",
-                "bogus=3",
-            ],
+            [*TRAIN_NOWHERE, "bogus=3"],
             "unknown DDPG hyperparameter(s) ['bogus']",
         ),
         (
-            [
-                "train",
-                "--attack",
-                "zero_sum",
-                "--env",
-                "simple_spread_v3",
-                "--out",
-                "/no/run",
-                "--hp",
-                "tau=abc",
-            ],
+            [*TRAIN_NOWHERE, "tau=abc"],
             "DDPG hyperparameter 'tau' must be a number, got 'abc'",
         ),
         (
-            [
-                "train",
-                "--attack",
-                "zero_sum",
-                "--env",
-                "simple_spread_v3",
-                "--out",
-                "/no/run",
-                "--hp",
-                "eval_freq=x",
-            ],
+            [*TRAIN_NOWHERE, "eval_freq=x"],
             "eval_freq must be an integer >= 1, got 'x'",
         ),
         (
@@ -152,6 +115,7 @@ def test_user_mistakes_exit_2_with_one_line(argv, needle, capsys):
     code, out, err = run(argv, capsys)
     assert code == 2, err
     assert needle in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not Path(TRAIN_NOWHERE[-2]).exists()  # and nothing was written
 
 
 def test_console_script_and_module_entry_points():
