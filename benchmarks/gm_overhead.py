@@ -83,6 +83,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=250)
     parser.add_argument("--rounds", type=int, default=60)
     args = parser.parse_args()
+    if args.rounds < 2 or args.steps < 1:
+        parser.error(f"need --rounds >= 2 and --steps >= 1, got {args.rounds} and {args.steps}")
     th.set_num_threads(1)
     env = make_env(args.env)
     th.manual_seed(0)

@@ -48,7 +48,7 @@ from sb3_marlsec.attacks import (
     load_attack,
     make_attack,
 )
-from sb3_marlsec.attacks.learned import ATTACK_KEYS, BLACK_SELECTIONS, RUN_KEYS
+from sb3_marlsec.attacks.learned import ATTACK_KEYS, BLACK_SELECTIONS, RUN_KEYS, check_learner_hyperparams
 from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
@@ -272,7 +272,12 @@ def train_attack(
             if key in RUN_KEYS:
                 continue
             known = {**hyperparams, **attack_kwargs}
-            if key not in known or known[key] != value:  # both read as YAML: lists compare equal to lists
+            if key not in known:
+                raise ValueError(
+                    f"--resume: {key!r} is not a hyperparameter of this run; its hyperparameters: "
+                    f"{sorted(known)}; changeable on resume: {list(RUN_KEYS)}"
+                )
+            if known[key] != value:  # both read as YAML: lists compare equal to lists
                 raise ValueError(
                     f"--resume cannot change {key!r} (saved {known.get(key)!r}, given {value!r}); "
                     f"changeable on resume: {list(RUN_KEYS)}"
@@ -329,6 +334,8 @@ def train_attack(
     instance = make_attack(
         attack, team=team, env_name=env_name, compromised=compromised, box=box, rate=rate, **kwargs
     )
+    if isinstance(instance, LearnedAttack):  # what its learner would refuse, before a folder is made
+        check_learner_hyperparams(instance.algo_class, instance._config())
     if (
         box == "black"
         and run.get("black_selection") == "recovered_reward"

@@ -32,7 +32,14 @@ class UsageError(Exception):
 
 #: What a user's mistake raises (bad names, values, paths; and the zoo's ``ZooError``): one line and exit
 #: code 2, no traceback.
-USER_ERRORS = (UsageError, ValueError, FileNotFoundError, IsADirectoryError, NotADirectoryError)
+USER_ERRORS = (
+    UsageError,
+    ValueError,
+    FileNotFoundError,
+    FileExistsError,
+    IsADirectoryError,
+    NotADirectoryError,
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -385,6 +392,8 @@ def _report(args: argparse.Namespace) -> int:
     from sb3_marlsec.report import learned_timing_variants, resolve_attack, sweep, write_report
 
     _threads("report", args.threads)
+    if Path(args.out).exists() and not Path(args.out).is_dir():  # before anything is measured
+        raise UsageError(f"report: --out {args.out!r} is a file; give a folder")
     if args.results:
         results = _read_results(Path(args.results))
     else:
@@ -430,7 +439,7 @@ def _read_results(path: Path) -> list[dict[str, Any]]:
     except ValueError as err:
         raise UsageError(f"report: --results {str(path)!r} is not JSON: {err}") from err
     need = ("env", "episodes", "seed", "attacks")
-    blocks = results if isinstance(results, list) else [None]
+    blocks = results if isinstance(results, list) and results else [None]
     for block in blocks:
         attacks = block.get("attacks") if isinstance(block, dict) else None
         rows_ok = (

@@ -5,6 +5,7 @@ never ``eval()``'d.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -74,10 +75,13 @@ def check_value_types(values: Mapping[str, Any], defaults: Mapping[str, Any], wh
             if not isinstance(value, bool):
                 raise ValueError(f"{what} {key!r} must be true or false, got {value!r}")
         elif isinstance(default, int | float):
-            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if isinstance(default, float) and callable(value):  # an SB3 schedule (learning_rate, clip_range)
+                continue
+            number = isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
             if not number:
-                raise ValueError(f"{what} {key!r} must be a number, got {value!r}")
-            if isinstance(default, int) and not isinstance(value, int):
+                hint = _yaml_hint(value, default)
+                raise ValueError(f"{what} {key!r} must be a number, got {value!r}{hint}")
+            if isinstance(default, int) and not isinstance(value, numbers.Integral):
                 raise ValueError(f"{what} {key!r} must be an integer, got {value!r}")
 
 
@@ -88,5 +92,18 @@ def check_positive_ints(values: Mapping[str, Any], keys: tuple[str, ...]) -> Non
     """
     for key in keys:
         value = values.get(key)
-        if key in values and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+        integral = isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
+        if key in values and (not integral or value < 1):
             raise ValueError(f"{key} must be an integer >= 1, got {value!r}")
+
+
+def _yaml_hint(value: Any, default: int | float) -> str:
+    """For ``--hp lr=1e-3``: YAML 1.1 reads a number without a dot in its mantissa (``1e-3``) as text."""
+    try:
+        number = float(value) if isinstance(value, str) else None
+    except ValueError:
+        return ""
+    if number is None:
+        return ""
+    spelled = repr(int(number)) if isinstance(default, int) and number.is_integer() else repr(number)
+    return f" (YAML reads {value} as text: write {spelled})"

@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, Attack, load_attack, make_attack
-from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.serialization import atomic_write_bytes
 
@@ -66,10 +65,6 @@ def resolve_attack(
 
     if name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
-    if compromised:
-        agents = list(make_env(env_name).possible_agents)
-        if compromised not in agents:
-            raise ValueError(f"unknown compromised agent {compromised!r}; valid: {agents}")
     if timing is not None and source is None:
         if name not in LEARNED_OBJECTIVES:
             raise ValueError(
@@ -116,6 +111,8 @@ def resolve_attack(
         ).learn()
     if name != attack.name:
         raise ValueError(f"{str(source)!r} holds a {attack.name!r} attack, not {name!r}")
+    if compromised and compromised not in attack.team.agents:
+        raise ValueError(f"unknown compromised agent {compromised!r}; valid: {list(attack.team.agents)}")
     if compromised and compromised != attack.compromised:
         raise ValueError(
             f"the {name} attacker controls {attack.compromised!r}, not {compromised!r}; train one for it"

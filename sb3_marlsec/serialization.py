@@ -96,7 +96,10 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[st
     if not path.is_file():
         raise FileNotFoundError(f"no such artefact file: {str(path)!r}")
     try:
-        with np.load(path, allow_pickle=False) as data:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):  # a bare .npy under another name
+            raise ValueError("a single .npy array, not an .npz archive")
+        with data:
             arrays = {key: data[key] for key in data.files}
     except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:  # truncated, corrupted
         raise ValueError(f"{str(path)!r} is not an sb3_marlsec artefact (.npz): {err}") from err
@@ -104,6 +107,8 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[st
     if raw is None:
         raise ValueError(f"{str(path)!r} has no {META_KEY!r} record: not an sb3_marlsec artefact")
     try:
+        if not isinstance(raw, np.ndarray):  # a member without the .npy header comes back as bytes
+            raise ValueError(f"not an array but {type(raw).__name__}")
         meta = json.loads(raw.tobytes().decode())
     except ValueError as err:  # JSONDecodeError, UnicodeDecodeError
         raise ValueError(f"{str(path)!r} has an unreadable {META_KEY!r} record: {err}") from err

@@ -78,6 +78,8 @@ def test_resume_continues_without_losing_progress(tmp_path):
     # a resumed run trains what it was started with: other hyperparameters or another attack are refused
     with pytest.raises(ValueError, match=r"--resume cannot change 'gamma' \(saved 0.95, given 0.5\)"):
         train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, overrides={"gamma": 0.5})
+    with pytest.raises(ValueError, match="--resume: 'bogus' is not a hyperparameter of this run; its"):
+        train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, overrides={"bogus": 1})
     with pytest.raises(ValueError, match="is a zero_sum run on simple_spread_v3, not counterfactual on"):
         train_attack("counterfactual", ENV, timesteps=300, out=out, resume=True)
     assert load_attack(out / "attack.npz").num_timesteps == 150  # nothing was touched

@@ -170,7 +170,12 @@ def test_evaluate_prints_the_table_and_writes_json(tmp_path, capsys):
 
 def test_bad_results_files_and_folder_outputs_exit_2(tmp_path, capsys):
     """``report --results`` of the wrong shape, and output paths that are folders: one line, exit 2."""
-    shapes = {"object.json": {"x": 1}, "no_attacks.json": [{"env": "simple_spread_v3"}], "text.json": None}
+    shapes = {
+        "object.json": {"x": 1},
+        "no_attacks.json": [{"env": "simple_spread_v3"}],
+        "empty.json": [],
+        "text.json": None,
+    }
     for name, content in shapes.items():
         (tmp_path / name).write_text("not json" if content is None else json.dumps(content))
         code, _, err = run(["report", "--results", str(tmp_path / name)], capsys)
@@ -184,7 +189,7 @@ def test_bad_results_files_and_folder_outputs_exit_2(tmp_path, capsys):
     ):
         code, _, err = run(argv, capsys)
         assert code == 2 and "is a folder; give a file name" in err, err
-    assert list(folder.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == [
-        "folder",
-        *sorted(shapes),
-    ]
+    code, _, err = run(["report", "--out", str(tmp_path / "text.json")], capsys)  # a file, not a folder
+    assert code == 2 and "is a file; give a folder" in err, err
+    assert list(folder.iterdir()) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["folder", *shapes])  # nothing else written

@@ -1,4 +1,5 @@
 import math
+import zipfile
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ def test_round_trip(tmp_path):
     assert path.stat().st_mode & 0o777 == 0o666 & ~ser._umask()  # not mkstemp's 0600
 
 
-@pytest.mark.parametrize("damage", ["truncate", "empty", "flip", "not_zip"])
+@pytest.mark.parametrize("damage", ["truncate", "empty", "flip", "not_zip", "npy", "bare_meta"])
 def test_damaged_files_are_refused_by_name(tmp_path, damage):
     """Truncated, emptied or bit-flipped artefacts raise ValueError naming the file (no zipfile/EOF error)."""
     path = ser.save_artifact(tmp_path / "a.npz", {"x": 1}, {"w": np.arange(64.0)})
@@ -27,6 +28,13 @@ def test_damaged_files_are_refused_by_name(tmp_path, damage):
         data = bytearray()
     elif damage == "flip":
         data[len(data) // 3] ^= 0xFF  # inside the stored array: the zip's CRC-32 no longer matches
+    elif damage == "npy":  # one array saved with np.save under the artefact's name
+        np.save(tmp_path / "b.npy", np.arange(3))
+        data = bytearray((tmp_path / "b.npy").read_bytes())
+    elif damage == "bare_meta":  # the metadata member without its .npy header
+        with zipfile.ZipFile(tmp_path / "c.zip", "w") as archive:
+            archive.writestr("__meta__.npy", b'{"format": "sb3_marlsec"}')
+        data = bytearray((tmp_path / "c.zip").read_bytes())
     else:
         data = bytearray(b"not an npz at all")
     path.write_bytes(bytes(data))

@@ -203,3 +203,12 @@ def test_a_subclass_does_not_take_over_its_parents_saved_kind(tmp_path):
 
     path = RandomTeam.from_env(make_env("simple_spread_v3"), seed=0).save(tmp_path / "team.npz")
     assert type(Team.load(path)) is RandomTeam and TEAM_KINDS["random"] is RandomTeam
+
+
+def test_action_masks_reads_only_the_masks_infos_give():
+    from sb3_marlsec.teams.base import action_masks, mask_kwargs
+
+    assert action_masks(None) is None and action_masks({"a": {}, "b": {}}) is None  # MPE: empty infos
+    masks = action_masks({"a": {"action_mask": None}, "b": {"action_mask": [1, 0]}, "c": {"cost": 1.0}})
+    assert list(masks) == ["b"] and masks["b"].tolist() == [1, 0]  # a None mask is no mask
+    assert mask_kwargs({"a": {"action_mask": None}}) == {}

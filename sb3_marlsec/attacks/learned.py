@@ -155,7 +155,6 @@ class LearnedAttack(Attack):
         self.objective = objective
         self.algo_class = ALGOS[algo] if isinstance(algo, str) else algo
         self.hyperparams = dict(hyperparams or {})
-        check_learner_hyperparams(self.algo_class, self._config())
         self.seed = int(seed)
         self.calibration_episodes, self.table_episodes = int(calibration_episodes), int(table_episodes)
         self.anchor_episodes = int(anchor_episodes)
@@ -222,6 +221,7 @@ class LearnedAttack(Attack):
         """The SB3 learner on ``G_m`` with this attack's hyperparameters (``hyperparams/<algo>.yml``), its
         policy starting from the attacker's own weights if it has any (loaded, or :meth:`init_policy`)."""
         config = self._config()
+        check_learner_hyperparams(self.algo_class, config)
         config.pop("policy", None)
         noise = make_action_noise(config, int(np.prod(self.gm.action_space.shape)))
         if noise is not None:
@@ -364,27 +364,18 @@ class LearnedAttack(Attack):
         return attack
 
 
-#: Learner arguments the attack sets itself (``make_learner``; ``action_noise`` from ``noise_type``), or that
-#: take Python objects YAML cannot give, so ``--hp`` may not.
-_SET_BY_ATTACK = (
-    "self",
-    "policy",
-    "env",
-    "tensorboard_log",
-    "verbose",
-    "seed",
-    "_init_setup_model",
-    "action_noise",
-    "replay_buffer_class",
-    "rollout_buffer_class",
-)
+#: Learner arguments the attack sets itself (``make_learner``), so hyperparameters may not.
+_SET_BY_ATTACK = ("self", "policy", "env", "tensorboard_log", "verbose", "seed", "_init_setup_model")
 
 
 def check_learner_hyperparams(algo_class: type[BaseAlgorithm], config: Mapping[str, Any]) -> None:
     """Refuse what ``algo_class`` would not take, before a run folder is made: unknown keys (naming the
     valid ones: the algorithm's arguments and ``noise_type``/``noise_std``/``policy``) and values of the
-    wrong type (:func:`~sb3_marlsec.hyperparams.check_value_types` against SB3's defaults)."""
+    wrong type (:func:`~sb3_marlsec.hyperparams.check_value_types` against SB3's defaults). Called by
+    :meth:`LearnedAttack.make_learner` (and ``marlsec train`` before it makes a run folder), not on loading:
+    a saved attacker needs only its policy."""
     parameters = inspect.signature(algo_class.__init__).parameters
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values())
     defaults = {
         name: p.default
         for name, p in parameters.items()
@@ -392,7 +383,7 @@ def check_learner_hyperparams(algo_class: type[BaseAlgorithm], config: Mapping[s
     }
     defaults.update(noise_type="none", noise_std=0.1, policy="MlpPolicy")
     unknown = sorted(set(config) - set(defaults) - set(RUN_KEYS) - set(ATTACK_KEYS))
-    if unknown:
+    if unknown and not takes_any:  # a subclass with ``**kwargs`` may take anything
         valid = sorted({*defaults, *RUN_KEYS, *ATTACK_KEYS})
         raise ValueError(f"unknown {algo_class.__name__} hyperparameter(s) {unknown}; valid: {valid}")
     if isinstance(config.get("train_freq"), list | tuple):  # SB3 also takes (frequency, unit)

@@ -105,10 +105,17 @@ class MADDPGConfig:
         check_value_types(data, {f.name: f.default for f in fields(cls)}, "MADDPG hyperparameter")
         values = dict(data)
         if "net_arch" in values:
-            values["net_arch"] = tuple(int(h) for h in values["net_arch"])
+            sizes = values["net_arch"]
+            if not isinstance(sizes, list | tuple) or not all(
+                isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in sizes
+            ):
+                raise ValueError(f"net_arch must be a list of layer sizes >= 1, e.g. [64, 64]; got {sizes!r}")
+            values["net_arch"] = tuple(sizes)
         if "local_critic" in values:
             names = values["local_critic"] or ()
-            values["local_critic"] = (names,) if isinstance(names, str) else tuple(str(a) for a in names)
+            if not isinstance(names, str | list | tuple) or not all(isinstance(a, str) for a in names):
+                raise ValueError(f"local_critic must be an agent name or a list of them, got {names!r}")
+            values["local_critic"] = (names,) if isinstance(names, str) else tuple(names)
         return cls(**values)
 
 

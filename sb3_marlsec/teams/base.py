@@ -47,7 +47,7 @@ def action_masks(infos: Mapping[AgentID, Mapping[str, Any]] | None) -> MaskDict 
     masks = {
         a: np.asarray(i["action_mask"])
         for a, i in infos.items()
-        if i and isinstance(i, Mapping) and "action_mask" in i  # MPE's infos are empty dicts
+        if i and isinstance(i, Mapping) and i.get("action_mask") is not None  # MPE's infos are empty dicts
     }
     return masks or None
 
