@@ -216,13 +216,13 @@ def train_attack(
     attack: str,
     env_name: str,
     *,
-    box: str = "white",
+    box: str | None = None,
     team: Any = None,
     compromised: str | None = None,
-    rate: float = 1.0,
-    seed: int = 0,
+    rate: float | None = None,
+    seed: int | None = None,
     timesteps: int | None = None,
-    algo: str = "DDPG",
+    algo: str | None = None,
     out: str | Path | None = None,
     resume: bool = False,
     overrides: Mapping[str, Any] | None = None,
@@ -232,6 +232,9 @@ def train_attack(
     init_from: str | os.PathLike[str] | None = None,
 ) -> AttackRunResult:
     """Train (or calibrate, or resume) attack ``attack`` on ``env_name``; see the module docstring.
+
+    ``box``, ``compromised``, ``rate``, ``seed`` and ``algo`` default to ``"white"``, the first cooperating
+    agent, 1.0, 0 and ``"DDPG"``; a resumed run takes its own, and refuses a different one given here.
 
     :param team: the victims (anything ``make_attack`` accepts); default the zoo's team for ``env_name``.
     :param compromised: the compromised agent; default the first cooperating agent.
@@ -251,6 +254,8 @@ def train_attack(
     if attack not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {attack!r}; valid: {list(ATTACK_NAMES)}")
     learned = attack in LEARNED_OBJECTIVES
+    given = {"box": box, "compromised": compromised, "rate": rate, "seed": seed, "algo": algo}
+    box, rate, seed, algo = box or "white", 1.0 if rate is None else rate, seed or 0, algo or "DDPG"
     out = Path(out) if out is not None else default_attack_out(attack, box, env_name, seed)
     has_checkpoint = (out / "checkpoint.zip").exists() or (out / "attack.npz").exists()
     if has_checkpoint and not resume:
@@ -265,6 +270,12 @@ def train_attack(
                 raise ValueError(
                     f"{str(out)!r} is a {saved['attack']} run on {saved['env']}, not {attack} on {env_name}: "
                     "resume it with those, or choose another --out"
+                )
+        for key, value in given.items():
+            if value is not None and value != saved[key]:
+                raise ValueError(
+                    f"{str(out)!r} was trained with {key} {saved[key]!r}, not {value!r}: resume it without "
+                    f"--{key} (or with the same), or choose another --out"
                 )
         run, hyperparams = saved["run"], saved["hyperparams"]
         attack_kwargs = saved.get("attack_kwargs", {})

@@ -86,14 +86,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train (learned attacks) or calibrate (random, timed) an attacker")
     p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
-    p.add_argument("--box", choices=("white", "black"), default="white")
+    # --box, --seed, --rate, --algo: None unless given, so --resume can refuse one that is not the run's
+    p.add_argument("--box", choices=("white", "black"), help="white (default) or black")
     env_arg(p, names=ALL_ENVS)
     p.add_argument("--timesteps", type=int, help="G_m decisions (default: n_timesteps of the YAML)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rate", type=float, default=1.0, help="attack rate trained at / calibrated for")
+    p.add_argument("--seed", type=int, help="seed of the learner and its episodes (default 0)")
+    p.add_argument("--rate", type=float, help="attack rate trained at / calibrated for (default 1.0)")
     p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
-    p.add_argument("--algo", default="DDPG", help="learner of learned attacks: DDPG (default), TD3, SAC, PPO")
+    p.add_argument("--algo", help="learner of learned attacks: DDPG (default), TD3, SAC, PPO")
     p.add_argument("--out", help="run folder (default runs/attacks/<attack>-<box>/<env>/seed<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
@@ -257,7 +258,7 @@ def _train(args: argparse.Namespace) -> int:
     from sb3_marlsec.attacks.learned import ALGOS
     from sb3_marlsec.training import parse_overrides
 
-    if args.algo not in ALGOS:
+    if args.algo is not None and args.algo not in ALGOS:
         raise UsageError(f"train: unknown --algo {args.algo!r}; valid: {'|'.join(ALGOS)}")
     if args.timesteps is not None and args.timesteps < 1:
         raise UsageError(f"train: --timesteps must be >= 1, got {args.timesteps}")

@@ -78,6 +78,10 @@ def test_resume_continues_without_losing_progress(tmp_path):
     # a resumed run trains what it was started with: other hyperparameters or another attack are refused
     with pytest.raises(ValueError, match=r"--resume cannot change 'gamma' \(saved 0.95, given 0.5\)"):
         train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, overrides={"gamma": 0.5})
+    with pytest.raises(ValueError, match="was trained with rate 1.0, not 0.5: resume it without --rate"):
+        train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, rate=0.5)
+    with pytest.raises(ValueError, match="was trained with algo 'DDPG', not 'PPO'"):
+        train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, algo="PPO")
     with pytest.raises(ValueError, match="--resume: 'bogus' is not a hyperparameter of this run; its"):
         train_attack("zero_sum", ENV, timesteps=300, out=out, resume=True, overrides={"bogus": 1})
     with pytest.raises(ValueError, match="is a zero_sum run on simple_spread_v3, not counterfactual on"):
