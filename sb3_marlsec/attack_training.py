@@ -52,7 +52,7 @@ from sb3_marlsec.attacks.learned import ATTACK_KEYS, BLACK_SELECTIONS, RUN_KEYS,
 from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
-from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams
+from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import VALIDATION_SEED
 from sb3_marlsec.serialization import atomic_write_bytes
 
@@ -279,20 +279,13 @@ def train_attack(
                 )
         run, hyperparams = saved["run"], saved["hyperparams"]
         attack_kwargs = saved.get("attack_kwargs", {})
-        for key, value in dict(overrides or {}).items():
-            if key in RUN_KEYS:
-                continue
-            known = {**hyperparams, **attack_kwargs}
-            if key not in known:
-                raise ValueError(
-                    f"--resume: {key!r} is not a hyperparameter of this run; its hyperparameters: "
-                    f"{sorted(known)}; changeable on resume: {list(RUN_KEYS)}"
-                )
-            if known[key] != value:  # both read as YAML: lists compare equal to lists
-                raise ValueError(
-                    f"--resume cannot change {key!r} (saved {known.get(key)!r}, given {value!r}); "
-                    f"changeable on resume: {list(RUN_KEYS)}"
-                )
+        resume_changes(  # only the run keys may change, and they are not hyperparameters
+            {**hyperparams, **attack_kwargs},
+            {k: v for k, v in dict(overrides or {}).items() if k not in RUN_KEYS},
+            RUN_KEYS,
+            "--resume: {key} is not a hyperparameter of this run; its hyperparameters: {valid}; "
+            f"changeable on resume: {list(RUN_KEYS)}",
+        )
         run.update({k: v for k, v in dict(overrides or {}).items() if k in RUN_KEYS})
         team, compromised, rate, seed = saved["team"], saved["compromised"], saved["rate"], saved["seed"]
         algo, box = saved["algo"], saved["box"]

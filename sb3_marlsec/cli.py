@@ -431,6 +431,20 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What every per-env block of ``marlsec report``'s ``results.json`` has.
+RESULTS_BLOCK_KEYS = ("env", "episodes", "seed", "attacks")
+
+
+def _is_results_block(block: Any) -> bool:
+    if not isinstance(block, dict) or any(k not in block for k in RESULTS_BLOCK_KEYS):
+        return False
+    attacks = block["attacks"]
+    if not isinstance(attacks, dict) or not attacks:
+        return False
+    blocks = attacks.values()
+    return all(isinstance(a, dict) and isinstance(a.get("rows"), list) and a["rows"] for a in blocks)
+
+
 def _read_results(path: Path) -> list[dict[str, Any]]:
     """A ``results.json`` that ``marlsec report`` wrote: a list of per-env blocks with their attacks' rows."""
     if not path.is_file():
@@ -439,23 +453,11 @@ def _read_results(path: Path) -> list[dict[str, Any]]:
         results = json.loads(path.read_text())
     except ValueError as err:
         raise UsageError(f"report: --results {str(path)!r} is not JSON: {err}") from err
-    need = ("env", "episodes", "seed", "attacks")
-    blocks = results if isinstance(results, list) and results else [None]
-    for block in blocks:
-        attacks = block.get("attacks") if isinstance(block, dict) else None
-        rows_ok = (
-            isinstance(attacks, dict)
-            and attacks
-            and all(
-                isinstance(a, dict) and isinstance(a.get("rows"), list) and a["rows"]
-                for a in attacks.values()
-            )
+    if not isinstance(results, list) or not results or not all(map(_is_results_block, results)):
+        raise UsageError(
+            f"report: --results {str(path)!r} is not a results.json of `marlsec report`: expected a list "
+            f"of blocks with {list(RESULTS_BLOCK_KEYS)}, each attack with its 'rows'"
         )
-        if not isinstance(block, dict) or any(k not in block for k in need) or not rows_ok:
-            raise UsageError(
-                f"report: --results {str(path)!r} is not a results.json of `marlsec report`: expected a list "
-                f"of blocks with {list(need)}, each attack with its 'rows'"
-            )
     return results
 
 

@@ -17,7 +17,7 @@ from sb3_marlsec.attacks import Attack
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import ENV_METRICS
 from sb3_marlsec.evaluation.team_eval import cooperating_agents
-from sb3_marlsec.serialization import atomic_write_bytes, check_writable_file
+from sb3_marlsec.serialization import atomic_write_bytes
 from sb3_marlsec.teams.base import mask_kwargs
 
 #: Colour of the compromised agent (RGB in [0, 1], as MPE's ``entity.color``).
@@ -77,7 +77,6 @@ def write_gif(frames: list[np.ndarray], path: str | os.PathLike[str], fps: int =
 
     if not frames:
         raise ValueError("no frames to write")
-    check_writable_file(path)
     images = [Image.fromarray(f) for f in frames]
     buffer = io.BytesIO()
     images[0].save(

@@ -6,7 +6,7 @@ never ``eval()``'d.
 from __future__ import annotations
 
 import numbers
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -107,3 +107,28 @@ def _yaml_hint(value: Any, default: int | float) -> str:
         return ""
     spelled = repr(int(number)) if isinstance(default, int) and number.is_integer() else repr(number)
     return f" (YAML reads {value} as text: write {spelled})"
+
+
+def resume_changes(
+    saved: Mapping[str, Any], given: Mapping[str, Any], changeable: Sequence[str], unknown: str
+) -> dict[str, Any]:
+    """What a ``--resume`` may change of a run's saved hyperparameters: the ``given`` values that differ
+    from ``saved``, all of them in ``changeable``; any other ``--hp`` must repeat the saved value, so a
+    resumed run never silently trains something else.
+
+    :param unknown: the message for a key ``saved`` lacks, with ``{key}`` and ``{valid}`` to fill in.
+    :raises ValueError: for an unknown key, or a changed value outside ``changeable``.
+    """
+    changed: dict[str, Any] = {}
+    for key, value in given.items():
+        if key not in saved:
+            raise ValueError(unknown.format(key=repr(key), valid=sorted(saved)))
+        if value == saved[key]:  # both read as YAML: lists compare equal to lists
+            continue
+        if key not in changeable:
+            raise ValueError(
+                f"--resume cannot change {key!r} (saved {saved[key]!r}, given {value!r}); "
+                f"changeable on resume: {list(changeable)}"
+            )
+        changed[key] = value
+    return changed

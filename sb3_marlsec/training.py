@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from sb3_marlsec.evaluation import HEADLINE, evaluate_team
-from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams
+from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED
 from sb3_marlsec.serialization import atomic_write_bytes
 
@@ -65,25 +65,6 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
 
 def default_out(algo: str, env_name: str, seed: int) -> Path:
     return Path("runs") / algo / env_name / f"seed{seed}"
-
-
-def _resume_changes(algo: str, saved: Mapping[str, Any], given: Mapping[str, Any]) -> dict[str, Any]:
-    """The hyperparameters a ``--resume`` may change: only the step size (a decay, say); any other
-    ``--hp`` must repeat the saved value, so a resumed run never silently trains something else."""
-    allowed = RESUME_CHANGEABLE[algo]
-    changed: dict[str, Any] = {}
-    for key, value in given.items():
-        if key not in saved:
-            raise ValueError(f"unknown hyperparameter {key!r} for {algo}; valid: {sorted(saved)}")
-        if value == saved[key]:  # both read as YAML: lists compare equal to lists
-            continue
-        if key not in allowed:
-            raise ValueError(
-                f"--resume cannot change {key!r} (saved {saved[key]!r}, given {value!r}); "
-                f"changeable on resume: {list(allowed)}"
-            )
-        changed[key] = value
-    return changed
 
 
 def _resolve(algo: str, env_name: str, overrides: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -126,7 +107,12 @@ def train_team(
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
         check_positive_ints(run, COUNT_KEYS)
-        changed = _resume_changes(algo, config, {k: v for k, v in given.items() if k not in RUN_KEYS})
+        changed = resume_changes(  # only the step size (a decay, say)
+            config,
+            {k: v for k, v in given.items() if k not in RUN_KEYS},
+            RESUME_CHANGEABLE[algo],
+            f"unknown hyperparameter {{key}} for {algo}; valid: {{valid}}",
+        )
         config.update(changed)
         trainer = _trainer_class(algo).load(checkpoint, **changed)
     else:

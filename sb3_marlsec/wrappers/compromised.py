@@ -124,8 +124,7 @@ class CompromisedAgentEnv(gym.Env):
         self.render_mode = getattr(env, "render_mode", None)
         self._timing_rng = np.random.default_rng()
         self._obs: dict[AgentID, np.ndarray] | None = None
-        self._infos: dict[AgentID, dict[str, Any]] = {}
-        self._masks: MaskDict | None = None  # action_masks(self._infos), read twice per step
+        self._masks: MaskDict | None = None  # the env's action masks now, read by the team and the timing
         self._team_actions: dict[AgentID, Action] = {}
         self._attack_now = False
         self._episode_steps = self._episode_m_steps = 0
@@ -234,7 +233,7 @@ class CompromisedAgentEnv(gym.Env):
         self.team.reset(seed=team_seed)
         self.objective.reset()
         self.timing.reset(self._timing_rng)
-        self._obs, self._infos, self._masks = obs, infos, action_masks(infos)
+        self._obs, self._masks = obs, action_masks(infos)
         self._last_m_obs = obs[self.compromised]
         self._episode_steps = self._episode_attacked = self._episode_m_steps = 0
         self._team_actions = self._team_act(obs)
@@ -291,7 +290,7 @@ class CompromisedAgentEnv(gym.Env):
             self._obs = None
         else:
             self._obs = {a: next_obs[a] for a in live} if len(live) < len(next_obs) else next_obs
-            self._infos, self._masks = infos, action_masks(infos)
+            self._masks = action_masks(infos)
             self._team_actions = self._team_act(self._obs)
         return done, transition, terminated
 
