@@ -5,6 +5,12 @@ them with one ``torch.baddbmm`` per layer, so updating the actors and critics of
 tensor operations instead of a Python loop over agents (issue: batched MADDPG). Agents whose inputs are
 smaller are zero-padded; padded inputs meet weights that never receive a gradient, so each agent's
 network is exactly an MLP over its own input.
+
+Forward and backward are one :class:`torch.autograd.Function` (:class:`_BatchedMLPFunction`) whose ReLUs and
+ReLU gradients run in place: the same operations as autograd's graph of ``baddbmm`` and ``relu`` (the
+gradients are bit for bit autograd's, ``tests/test_maddpg.py``), without a fresh ``[n, batch, hidden]``
+buffer per ReLU and its gradient. At MADDPG's batch of 1024 the update is bound by memory traffic, not
+arithmetic, so those buffers were a large part of it (``benchmarks/maddpg_speed.py``).
 """
 
 from __future__ import annotations
@@ -12,9 +18,56 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import torch as th
 from torch import nn
+
+
+class _BatchedMLPFunction(th.autograd.Function):
+    """``[relu] -> (baddbmm, relu)* -> baddbmm`` over stacked per-model weights, with a hand-written backward.
+
+    Inputs: ``x`` ``[n, batch, in]``, ``input_relu`` (apply a ReLU to ``x`` first), then ``weight_0, bias_0,
+    weight_1, ...``. The backward repeats autograd's formulas for ``baddbmm`` (``dW = h^T g``, ``db = sum g``,
+    ``dh = g W^T``) and for ``relu`` (``threshold_backward`` on the ReLU's output), but writes the ReLU
+    gradient into the freshly made ``dh`` instead of a new buffer.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, x: th.Tensor, input_relu: bool, *params: th.Tensor) -> th.Tensor:
+        n_layers = len(params) // 2
+        h = th.relu(x) if input_relu else x
+        inputs = [h]  # each layer's input (after its ReLU), for the weight gradients and ReLU masks
+        for layer in range(n_layers):
+            h = th.baddbmm(params[2 * layer + 1], h, params[2 * layer])
+            if layer < n_layers - 1:
+                h.relu_()  # baddbmm's backward needs its inputs, not its output
+                inputs.append(h)
+        ctx.input_relu = input_relu
+        ctx.save_for_backward(*inputs, *params[0::2])
+        return h
+
+    @staticmethod
+    def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, ...]:
+        saved = ctx.saved_tensors
+        n_layers = len(saved) // 2
+        inputs, weights = saved[:n_layers], saved[n_layers:]
+        needs = ctx.needs_input_grad
+        grads: list[th.Tensor | None] = [None] * (2 * n_layers)
+        grad_x = None
+        for layer in range(n_layers - 1, -1, -1):
+            h = inputs[layer]
+            if needs[2 + 2 * layer]:
+                grads[2 * layer] = h.transpose(1, 2).bmm(grad)
+            if needs[3 + 2 * layer]:
+                grads[2 * layer + 1] = grad.sum(dim=1, keepdim=True)
+            if layer == 0 and not needs[0]:
+                break
+            grad = grad.bmm(weights[layer].transpose(1, 2))
+            if layer > 0 or ctx.input_relu:  # through the ReLU that made h, in place
+                th.ops.aten.threshold_backward.grad_input(grad, h, 0.0, grad_input=grad)
+            grad_x = grad
+        return (grad_x, None, *grads)
 
 
 class BatchedMLP(nn.Module):
@@ -45,7 +98,9 @@ class BatchedMLP(nn.Module):
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         """``x``: ``[n_models, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all models)."""
-        return self.tail(self.first(x))
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.n_models, -1, -1)
+        return self._run(x, self._layers, input_relu=False)
 
     def first(self, x: th.Tensor) -> th.Tensor:
         """The first layer's pre-activation ``x W_0 + b_0`` (``[n_models, batch, hidden_0]``)."""
@@ -60,10 +115,24 @@ class BatchedMLP(nn.Module):
         Splitting here lets a caller change part of the first layer's input cheaply: MADDPG's actor loss
         adds ``(a_i - a_i^buffer) W_0[a_i]`` to the critic's pre-activation on the buffer's joint action.
         """
-        x = pre
-        for weight, bias in self._layers[1:]:
-            x = th.baddbmm(bias, th.relu(x), weight)
-        return x
+        if len(self._layers) == 1:
+            return pre
+        return self._run(pre, self._layers[1:], input_relu=True)
+
+    @staticmethod
+    def _run(
+        x: th.Tensor, layers: tuple[tuple[nn.Parameter, nn.Parameter], ...], *, input_relu: bool
+    ) -> th.Tensor:
+        params = [t for layer in layers for t in layer]
+        if th.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in params)):
+            return _BatchedMLPFunction.apply(x, input_relu, *params)
+        # no graph to build (a team's act, targets): the same operations, every ReLU in place
+        h = th.relu(x) if input_relu else x
+        for i, (weight, bias) in enumerate(layers):
+            h = th.baddbmm(bias, h, weight)
+            if i < len(layers) - 1:
+                h.relu_()
+        return h
 
     def per_model_grad_norm_clip_(self, max_norm: float) -> None:
         """Clip each model's gradient to L2 norm ``max_norm`` separately (as a per-agent optimiser would)."""
