@@ -6,8 +6,8 @@ Both run in this process on the same batches. The batched update also takes the 
 critic's split first layer and uses fused Adam; the second baseline column ("loop, fused") gives the loop
 fused Adam and the same written-out softmax, so the part due to batching alone can be read off.
 
-    python benchmarks/maddpg_speed.py [--env simple_spread_v3] [--updates 100] [--net-arch 64,64] \
-        [--run runs/maddpg/simple_spread_v3/seed0] [--variants]
+    python benchmarks/maddpg_speed.py [--env simple_spread_v3] [--updates 10] [--rounds 20] \
+        [--net-arch 64,64] [--run runs/maddpg/simple_spread_v3/seed0] [--variants]
 
 ``--variants`` also times the batched update with ``twin_critics`` (MATD3), with and without
 ``policy_delay=2``, on the same batches, as a ratio to the default batched update.
@@ -113,6 +113,11 @@ def rate(fn, n: int) -> float:
     return n / (time.perf_counter() - start)
 
 
+def _iqr(ratios: np.ndarray) -> str:
+    low, high = np.percentile(ratios, [25, 75])
+    return f"{low:.2f}-{high:.2f}"
+
+
 def time_to_goal(run: Path, env_name: str) -> str:
     metric, goal, higher = GOALS[env_name]
     records = [json.loads(line) for line in (run / "evaluations.jsonl").read_text().splitlines()]
@@ -133,7 +138,8 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--env", default="simple_spread_v3")
-    parser.add_argument("--updates", type=int, default=100)
+    parser.add_argument("--updates", type=int, default=10, help="updates per round and method")
+    parser.add_argument("--rounds", type=int, default=20, help="interleaved rounds (median of their ratios)")
     parser.add_argument("--collect", type=int, default=20_000, help="env steps for the collection rate")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch-sizes", type=lambda s: [int(x) for x in s.split(",")], default=[1024, 256])
@@ -165,14 +171,23 @@ def main() -> None:
     for batch_size in args.batch_sizes:
         batch = algo.buffer.sample(batch_size, rng)
         batched_ups, loop_ups, fused_ups = [], [], []
-        for _ in range(3):  # interleaved rounds
-            batched_ups.append(rate(lambda batch=batch: algo.train_step(batch), args.updates))
-            loop_ups.append(rate(lambda batch=batch: loop.train_step(batch), args.updates))
-            fused_ups.append(rate(lambda batch=batch: loop_fused.train_step(batch), args.updates))
+        # interleaved short rounds, the order reversed every other round: this VM's speed drifts by tens of
+        # percent within seconds, so each ratio is taken within a round and the rounds' median is printed
+        timed = [
+            (batched_ups, lambda batch=batch: algo.train_step(batch)),
+            (loop_ups, lambda batch=batch: loop.train_step(batch)),
+            (fused_ups, lambda batch=batch: loop_fused.train_step(batch)),
+        ]
+        for i in range(args.rounds):
+            for ups, fn in timed if i % 2 == 0 else timed[::-1]:
+                ups.append(rate(fn, args.updates))
         b, lp, lf = (float(np.median(u)) for u in (batched_ups, loop_ups, fused_ups))
+        x_loop = np.divide(batched_ups, loop_ups)
+        x_fused = np.divide(batched_ups, fused_ups)
         print(
-            f"batch {batch_size:5d}: updates/s batched {b:.1f}, per-agent loop {lp:.1f} (x{b / lp:.2f}), "
-            f"loop, fused {lf:.1f} (x{b / lf:.2f})"
+            f"batch {batch_size:5d}: updates/s batched {b:.1f}, per-agent loop {lp:.1f} "
+            f"(x{np.median(x_loop):.2f}, IQR {_iqr(x_loop)}), loop, fused {lf:.1f} "
+            f"(x{np.median(x_fused):.2f}, IQR {_iqr(x_fused)}); {args.rounds} rounds of {args.updates}"
         )
         for name, variant in variants.items():
             ups = [rate(lambda batch=batch, v=variant: v.train_step(batch), args.updates) for _ in range(3)]

@@ -90,6 +90,46 @@ def test_batched_mlp_equals_separate_mlps():
     assert net.weights[0].grad[1:].abs().sum() == 0 and net.weights[0].grad[0].abs().sum() > 0
 
 
+def _autograd_mlp(layers, x, *, input_relu=False):
+    """BatchedMLP's computation as autograd's own graph of ``baddbmm`` and ``relu`` (the reference)."""
+    h = th.relu(x) if input_relu else x
+    for i, (w, b) in enumerate(layers):
+        h = th.baddbmm(b, h, w)
+        if i < len(layers) - 1:
+            h = th.relu(h)
+    return h
+
+
+@pytest.mark.parametrize("hidden", [[], [6], [5, 7]])
+@pytest.mark.parametrize("shared_input", [False, True])
+def test_batched_mlp_function_is_bit_for_bit_autograd(hidden, shared_input):
+    """The hand-written backward (in-place ReLU gradients) gives autograd's exact bits: outputs, every
+    parameter's gradient and the input's gradient (through ``tail``'s leading ReLU too)."""
+    th.manual_seed(1)
+    net = BatchedMLP(3, 4, hidden, 2)
+    x = th.randn(9, 4) if shared_input else th.randn(3, 9, 4)
+    upstream = th.randn(3, 9, 2)
+
+    def grads(fn):
+        net.zero_grad(set_to_none=True)
+        out = fn()
+        (out * upstream).sum().backward()
+        return out.detach(), [p.grad.clone() for p in net.parameters()]
+
+    x3 = x.unsqueeze(0).expand(3, -1, -1) if shared_input else x
+    out, got = grads(lambda: net(x))
+    ref_out, want = grads(lambda: _autograd_mlp(net._layers, x3))
+    assert th.equal(out, ref_out) and all(th.equal(a, b) for a, b in zip(got, want, strict=True))
+
+    pre = th.randn(3, 9, hidden[0] if hidden else 2, requires_grad=True)
+    net.requires_grad_(False)  # as MADDPG's actor loss: only the input needs a gradient
+    grad_tail = th.autograd.grad((net.tail(pre) * upstream).sum(), pre)[0]
+    ref = _autograd_mlp(net._layers[1:], pre, input_relu=True) if hidden else pre
+    assert th.equal(grad_tail, th.autograd.grad((ref * upstream).sum(), pre)[0])
+    with th.no_grad():  # the no-graph path (teams, targets): the same values
+        assert th.equal(net(x), ref_out)
+
+
 def test_per_agent_gradient_clipping():
     net = BatchedMLP(2, 3, [4], 1)
     (net(th.randn(2, 5, 3)) * th.tensor([100.0, 0.01]).view(2, 1, 1)).sum().backward()
