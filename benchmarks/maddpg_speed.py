@@ -54,12 +54,13 @@ class LoopMADDPG:
     def __init__(self, algo: MADDPG, *, fused: bool = False) -> None:
         lay, cfg = algo.layout, algo.config
         hidden = list(cfg.net_arch)
+        hidden_q = hidden if cfg.critic_net_arch is None else list(cfg.critic_net_arch)
         self.algo = algo
         self.fused = fused
         self.actors = [mlp([lay.max_obs, *hidden, lay.max_act]) for _ in lay.agents]
-        self.critics = [mlp([lay.critic_dim, *hidden, 1]) for _ in lay.agents]
+        self.critics = [mlp([lay.critic_dim, *hidden_q, 1]) for _ in lay.agents]
         self.actor_targets = [mlp([lay.max_obs, *hidden, lay.max_act]) for _ in lay.agents]
-        self.critic_targets = [mlp([lay.critic_dim, *hidden, 1]) for _ in lay.agents]
+        self.critic_targets = [mlp([lay.critic_dim, *hidden_q, 1]) for _ in lay.agents]
         self.actor_opts = [
             th.optim.Adam(m.parameters(), lr=cfg.learning_rate, fused=fused) for m in self.actors
         ]

@@ -159,6 +159,29 @@ def test_bad_hyperparameters():
         MADDPG("simple_spread_v3", batch_size=0)
 
 
+def test_critic_net_arch_sizes_only_the_critics(tmp_path):
+    """``critic_net_arch`` (SB3's ``qf``) shapes the critics and their targets, the actors keep ``net_arch``;
+    it survives a checkpoint, and a load that would change it is refused by name."""
+    algo = tiny("simple_spread_v3", net_arch=[16], critic_net_arch=[8, 4], twin_critics=True).learn(400)
+    assert algo.num_updates > 0
+    for net in (algo.critic, algo.critic_target, algo.critic2, algo.critic2_target):
+        assert [tuple(w.shape[1:]) for w in net.weights] == [(algo.layout.critic_dim, 8), (8, 4), (4, 1)]
+    assert [tuple(w.shape[1:]) for w in algo.actor.weights] == [(18, 16), (16, 5)]
+    assert algo.team.hidden == (16,)
+    algo.save(tmp_path / "ckpt.pt")
+    loaded = MADDPG.load(tmp_path / "ckpt.pt")
+    assert loaded.config.critic_net_arch == (8, 4)
+    assert all(
+        th.equal(a, b) for a, b in zip(loaded.critic.parameters(), algo.critic.parameters(), strict=True)
+    )
+    with pytest.raises(ValueError, match="critic_net_arch is part of a checkpoint's networks"):
+        MADDPG.load(tmp_path / "ckpt.pt", critic_net_arch=[8])
+    with pytest.raises(ValueError, match=r"critic_net_arch must be a list of layer sizes >= 1.*'big'"):
+        MADDPG("simple_spread_v3", critic_net_arch="big")
+    default = MADDPG("simple_spread_v3", n_envs=1, net_arch=[16])
+    assert default.config.critic_net_arch is None and default.critic.weights[0].shape[-1] == 16
+
+
 @pytest.mark.parametrize("local", ["adversary_0", "agent_1"])
 def test_local_critic_reads_only_its_own_observation_and_action(tmp_path, local):
     """A DDPG critic (Lowe et al. 2017, Table 4's decentralised baseline): its first layer never gets weight

@@ -48,6 +48,9 @@ class MADDPGConfig:
     :param gamma: discount.
     :param batch_size: transitions per update.
     :param net_arch: hidden sizes of actors and critics.
+    :param critic_net_arch: hidden sizes of the critics if they differ from the actors' (SB3's ``qf``
+        against ``pi``); ``None``: ``net_arch``. The critics are most of an update's arithmetic (twin critics
+        and their targets: about four fifths of it at 128x128), so a smaller critic is the cheaper knob.
     :param tau: soft target update rate.
     :param train_freq: env steps (summed over parallel envs) between updates.
     :param gradient_steps: updates each time.
@@ -72,6 +75,7 @@ class MADDPGConfig:
     gamma: float = 0.95
     batch_size: int = 1024
     net_arch: tuple[int, ...] = (64, 64)
+    critic_net_arch: tuple[int, ...] | None = None
     tau: float = 0.01
     train_freq: int = 100
     gradient_steps: int = 1
@@ -104,13 +108,15 @@ class MADDPGConfig:
             raise ValueError(f"unknown MADDPG hyperparameter(s) {unknown}; valid: {sorted(valid)}")
         check_value_types(data, {f.name: f.default for f in fields(cls)}, "MADDPG hyperparameter")
         values = dict(data)
-        if "net_arch" in values:
-            sizes = values["net_arch"]
+        for key in ("net_arch", "critic_net_arch"):
+            if key not in values or (key == "critic_net_arch" and values[key] is None):
+                continue
+            sizes = values[key]
             if not isinstance(sizes, list | tuple) or not all(
                 isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in sizes
             ):
-                raise ValueError(f"net_arch must be a list of layer sizes >= 1, e.g. [64, 64]; got {sizes!r}")
-            values["net_arch"] = tuple(sizes)
+                raise ValueError(f"{key} must be a list of layer sizes >= 1, e.g. [64, 64]; got {sizes!r}")
+            values[key] = tuple(sizes)
         if "local_critic" in values:
             names = values["local_critic"] or ()
             if not isinstance(names, str | list | tuple) or not all(isinstance(a, str) for a in names):
@@ -142,19 +148,20 @@ class MADDPG:
         self.observation_spaces = {a: probe.observation_space(a) for a in agents}
         self.layout = AgentLayout.from_spaces(self.observation_spaces, self.action_spaces)
         lay, hidden = self.layout, self.config.net_arch
+        critic_hidden = hidden if self.config.critic_net_arch is None else self.config.critic_net_arch
 
         th.manual_seed(self.seed)
         self.actor = BatchedMLP(lay.n_agents, lay.max_obs, hidden, lay.max_act)
-        self.critic = BatchedMLP(lay.n_agents, lay.critic_dim, hidden, 1)
+        self.critic = BatchedMLP(lay.n_agents, lay.critic_dim, critic_hidden, 1)
         self.actor_target = BatchedMLP(lay.n_agents, lay.max_obs, hidden, lay.max_act)
-        self.critic_target = BatchedMLP(lay.n_agents, lay.critic_dim, hidden, 1)
+        self.critic_target = BatchedMLP(lay.n_agents, lay.critic_dim, critic_hidden, 1)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         # (critic, its target) pairs: one, or two with ``twin_critics`` (the actor reads the first)
         self.critics = [(self.critic, self.critic_target)]
         if self.config.twin_critics:
-            self.critic2 = BatchedMLP(lay.n_agents, lay.critic_dim, hidden, 1)
-            self.critic2_target = BatchedMLP(lay.n_agents, lay.critic_dim, hidden, 1)
+            self.critic2 = BatchedMLP(lay.n_agents, lay.critic_dim, critic_hidden, 1)
+            self.critic2_target = BatchedMLP(lay.n_agents, lay.critic_dim, critic_hidden, 1)
             self.critic2_target.load_state_dict(self.critic2.state_dict())
             self.critics.append((self.critic2, self.critic2_target))
         self._restrict_local_critics()
@@ -385,6 +392,9 @@ class MADDPG:
             "config": {
                 **asdict(self.config),
                 "net_arch": list(self.config.net_arch),
+                "critic_net_arch": None
+                if self.config.critic_net_arch is None
+                else list(self.config.critic_net_arch),
                 "local_critic": list(self.config.local_critic),
             },
             **{name: getattr(self, name).state_dict() for name in self._module_names()},
@@ -420,7 +430,7 @@ class MADDPG:
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{str(path)!r} is not a MADDPG checkpoint ({CHECKPOINT_FORMAT})")
         saved, wanted = MADDPGConfig.from_dict(state["config"]), MADDPGConfig.from_dict(overrides)
-        for key in ("local_critic", "twin_critics"):  # these shape the checkpoint's networks
+        for key in ("local_critic", "twin_critics", "net_arch", "critic_net_arch"):  # the networks' shapes
             if key in overrides and getattr(wanted, key) != getattr(saved, key):
                 raise ValueError(
                     f"{key} is part of a checkpoint's networks (saved: {getattr(saved, key)!r}); it cannot "
