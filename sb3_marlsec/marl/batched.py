@@ -22,6 +22,7 @@ from typing import Any
 
 import torch as th
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 
 class _BatchedMLPFunction(th.autograd.Function):
@@ -48,6 +49,7 @@ class _BatchedMLPFunction(th.autograd.Function):
         return h
 
     @staticmethod
+    @once_differentiable  # its in-place ReLU gradient is not itself differentiable: say so if asked
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, ...]:
         saved = ctx.saved_tensors
         n_layers = len(saved) // 2
