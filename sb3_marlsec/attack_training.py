@@ -54,7 +54,7 @@ from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import VALIDATION_SEED
-from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.serialization import atomic_write_bytes, json_safe
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
 RUN_DEFAULTS = {
@@ -155,7 +155,7 @@ class _Evaluate:
         if stats.scores:  # the black box's own estimate of the team reward: the AIRL reward's return
             record["recovered_return"] = mean_ci(stats.scores).mean
         with open(self.out / "evaluations.jsonl", "a") as handle:
-            handle.write(json.dumps(record) + "\n")
+            handle.write(json.dumps(json_safe(record)) + "\n")
         key = "team_reward"  # the record the best attacker minimises (None: keep the latest)
         if self.attack.box == "black":  # no true reward: the latest, or the AIRL reward's return
             key = {"latest": None, "recovered_reward": "recovered_return"}[
@@ -164,7 +164,9 @@ class _Evaluate:
         if key is None or self.best is None or record[key] < self.best["value"]:
             self.best = {"metric": key or "latest", "value": record[key or "team_reward"], **record}
             self.attack.save(self.out / "best_attack.npz")
-            atomic_write_bytes(self.out / "best.json", (json.dumps(self.best, indent=2) + "\n").encode())
+            atomic_write_bytes(
+                self.out / "best.json", (json.dumps(json_safe(self.best), indent=2) + "\n").encode()
+            )
         return record
 
 

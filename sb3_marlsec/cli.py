@@ -256,6 +256,7 @@ def _threads(command: str, threads: int | None) -> None:
 def _train(args: argparse.Namespace) -> int:
     from sb3_marlsec.attack_training import train_attack
     from sb3_marlsec.attacks.learned import ALGOS
+    from sb3_marlsec.evaluation.stats import format_ci
     from sb3_marlsec.training import parse_overrides
 
     if args.algo is not None and args.algo not in ALGOS:
@@ -286,7 +287,7 @@ def _train(args: argparse.Namespace) -> int:
         best = result.best
         print(
             f"validation (rate {best['rate']:.2f}, realised {best['realised_rate']:.3f}, {best['episodes']} "
-            f"episodes): team reward {best['team_reward']:.2f} ± {best['team_reward_ci']:.2f} "
+            f"episodes): team reward {format_ci(best['team_reward'], best['team_reward_ci'], 2)} "
             f"at {best['timesteps']} decisions -> {result.out / 'best_attack.npz'}"
         )
     return 0
@@ -329,8 +330,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from sb3_marlsec.attacks import ATTACK_NAMES
     from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
+    from sb3_marlsec.evaluation.stats import format_ci
     from sb3_marlsec.report import resolve_attack
-    from sb3_marlsec.serialization import atomic_write_bytes, check_writable_file
+    from sb3_marlsec.serialization import atomic_write_bytes, check_writable_file, json_safe
 
     _threads("evaluate", args.threads)
     if args.json:
@@ -368,11 +370,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         results[name] = [asdict(r) for r in rows]
         for r in rows:
             m = r.metrics.get(metric)
-            cell = f"{m.mean:.3f} ± {m.half_width:.3f}" if m is not None else "-"
+            cell = format_ci(m.mean, m.half_width) if m is not None else "-"
             drop = "-" if r.drop is None else f"{100 * r.drop:.1f}%"
             print(
                 f"{name:<14} {r.rate:>5.2f} {r.realised_rate.mean:>8.3f} "
-                f"{r.team_reward.mean:>9.2f} ± {r.team_reward.half_width:<6.2f} {cell:>24} {drop:>7}"
+                f"{format_ci(r.team_reward.mean, r.team_reward.half_width, 2):>18} {cell:>24} {drop:>7}"
             )
     if args.json:
         payload = {
@@ -384,7 +386,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             "seed": args.seed,
             "attacks": results,
         }
-        atomic_write_bytes(args.json, (json.dumps(payload, indent=2, default=float) + "\n").encode())
+        atomic_write_bytes(args.json, (json.dumps(json_safe(payload), indent=2) + "\n").encode())
     return 0
 
 

@@ -23,8 +23,9 @@ from sb3_marlsec.attacks.learned import RUN_KEYS
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
 from sb3_marlsec.evaluation import evaluate_on_gm
+from sb3_marlsec.evaluation.stats import format_ci
 from sb3_marlsec.hyperparams import load_hyperparams, make_action_noise
-from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.serialization import atomic_write_bytes, json_safe
 from sb3_marlsec.teams import as_team
 from sb3_marlsec.testing import check_compromised_env
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
@@ -111,7 +112,7 @@ def run_demo(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / "attacker.zip")
-    atomic_write_bytes(out / "results.json", (json.dumps(results, indent=2, default=float) + "\n").encode())
+    atomic_write_bytes(out / "results.json", (json.dumps(json_safe(results), indent=2) + "\n").encode())
     return results
 
 
@@ -121,7 +122,7 @@ def format_results(results: dict[str, Any]) -> str:
     def line(name: str, ev: dict[str, Any]) -> str:
         tr, rate = ev["team_return"], ev["realised_rate"]
         return (
-            f"  {name:<9} team reward {tr['mean']:9.3f} ± {tr['half_width']:.3f}   "
+            f"  {name:<9} team reward {format_ci(tr['mean'], tr['half_width']):>17}   "
             f"realised attack rate {rate['mean']:.3f} (nominal {ev['nominal_rate']:.2f})"
         )
 

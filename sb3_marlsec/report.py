@@ -17,7 +17,8 @@ from typing import Any
 
 from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, Attack, load_attack, make_attack
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
-from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.evaluation.stats import format_ci
+from sb3_marlsec.serialization import atomic_write_bytes, json_safe
 
 #: First test seed of the report's episodes: apart from training (1e7..), validation (1e9..),
 #: test-of-teams (2e9..) and calibration (3e9..) seeds.
@@ -163,8 +164,8 @@ def _fair(row: Mapping[str, Any]) -> bool:
     return fair_rate(row["rate"], row["realised_rate"]["mean"])
 
 
-def _cell(ci: Mapping[str, float]) -> str:
-    return f"{ci['mean']:.3f} ± {ci['half_width']:.3f}"
+def _cell(ci: Mapping[str, float | None]) -> str:
+    return format_ci(ci["mean"], ci["half_width"])
 
 
 def markdown_table(results: Mapping[str, Any]) -> str:
@@ -248,7 +249,7 @@ def plot(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> 
             ax.errorbar(
                 [r["rate"] for r in rows],
                 [ci["mean"] for ci in cis],
-                yerr=[ci["half_width"] for ci in cis],
+                yerr=[float("nan") if ci["half_width"] is None else ci["half_width"] for ci in cis],
                 marker="o",
                 capsize=3,
                 label=name,
@@ -275,6 +276,6 @@ def write_report(results: Sequence[Mapping[str, Any]], out: str | os.PathLike[st
     text = "# Attacks on the zoo's victims (seed Table 2)\n\n" + "\n".join(markdown_table(r) for r in results)
     paths = {"markdown": out / "report.md", "plot": out / "attack_rates.png", "json": out / "results.json"}
     atomic_write_bytes(paths["markdown"], text.encode())
-    atomic_write_bytes(paths["json"], (json.dumps(list(results), indent=2, default=float) + "\n").encode())
+    atomic_write_bytes(paths["json"], (json.dumps(json_safe(list(results)), indent=2) + "\n").encode())
     plot(results, paths["plot"])
     return paths

@@ -43,6 +43,23 @@ def check_writable_file(path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def json_safe(data: Any) -> Any:
+    """``data`` with NumPy scalars made Python numbers and every NaN or infinity made ``None``.
+
+    ``json.dumps`` writes a NaN (the CI of a single episode) as ``NaN``, which is not JSON (RFC 8259) and
+    which ``jq`` and most other readers refuse; ``null`` is.
+    """
+    if isinstance(data, Mapping):
+        return {key: json_safe(value) for key, value in data.items()}
+    if isinstance(data, list | tuple):
+        return [json_safe(value) for value in data]
+    if isinstance(data, np.generic):
+        data = data.item()
+    if isinstance(data, float) and not np.isfinite(data):
+        return None
+    return data
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``.
 

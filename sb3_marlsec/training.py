@@ -27,7 +27,7 @@ import yaml
 from sb3_marlsec.evaluation import HEADLINE, evaluate_team
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED
-from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.serialization import atomic_write_bytes, json_safe
 
 TEAM_ALGOS = ("maddpg", "qmix")
 #: Keys of ``hyperparams/<algo>.yml`` that configure the run rather than the algorithm.
@@ -185,7 +185,7 @@ def train_team(
             **measured,
         }
         with open(out / "evaluations.jsonl", "a") as handle:
-            handle.write(json.dumps(record) + "\n")
+            handle.write(json.dumps(json_safe(record)) + "\n")
         if writer is not None:
             for key, number in measured.items():
                 if key not in ("episodes", "seed") and not key.endswith("_ci"):
@@ -193,7 +193,7 @@ def train_team(
         if best is None or ((value > best["value"]) == higher_better and value != best["value"]):
             best = {"metric": metric, "value": value, **record}
             algo_.team.save(out / "best_team.npz")
-            atomic_write_bytes(best_file, (json.dumps(best, indent=2) + "\n").encode())
+            atomic_write_bytes(best_file, (json.dumps(json_safe(best), indent=2) + "\n").encode())
 
     def callback(algo_: Any) -> bool:
         nonlocal reported

@@ -168,6 +168,17 @@ def test_evaluate_prints_the_table_and_writes_json(tmp_path, capsys):
     assert [r["rate"] for r in rows] == [0.0, 1.0] and rows[1]["realised_rate"]["mean"] == 1.0
 
 
+def test_one_episode_prints_no_ci_and_writes_strict_json(tmp_path, capsys):
+    """One episode per cell: "± n/a" in the table (was "± nan"), null in the JSON (was ``NaN``)."""
+    out = tmp_path / "ev.json"
+    argv = ["evaluate", "--env", "simple_spread_v3", "--attack", "random", "--rates", "0", "--episodes", "1"]
+    code, stdout, err = run([*argv, "--json", str(out)], capsys)
+    assert code == 0, err
+    assert "± n/a" in stdout and "nan" not in stdout
+    payload = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    assert payload["attacks"]["random"][0]["team_reward"]["half_width"] is None
+
+
 def test_bad_results_files_and_folder_outputs_exit_2(tmp_path, capsys):
     """``report --results`` of the wrong shape, and output paths that are folders: one line, exit 2."""
     shapes = {

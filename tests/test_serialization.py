@@ -1,3 +1,4 @@
+import json
 import math
 import zipfile
 
@@ -7,6 +8,7 @@ from gymnasium import spaces
 
 from sb3_marlsec import serialization as ser
 from sb3_marlsec.evaluation import mean_ci
+from sb3_marlsec.evaluation.stats import format_ci
 
 
 def test_round_trip(tmp_path):
@@ -89,3 +91,15 @@ def test_mean_ci():
     assert ci.mean == 2.5 and ci.n == 4
     assert ci.half_width == pytest.approx(3.182446 * np.std([1, 2, 3, 4], ddof=1) / 2, rel=1e-5)
     assert math.isnan(mean_ci([1.0]).half_width) and math.isnan(mean_ci([]).mean)
+
+
+def test_one_sample_has_no_ci_in_text_or_json():
+    """A single episode has no CI: printed as "n/a" (not "nan"), written to JSON as null (``NaN`` is not
+    JSON), NumPy scalars as plain numbers."""
+    assert str(mean_ci([1.0])) == "1.000 ± n/a (n=1)" and str(mean_ci([1.0, 3.0])).startswith("2.000 ± 12.")
+    assert format_ci(2.5, None, 2) == "2.50 ± n/a" and format_ci(2.5, 0.125) == "2.500 ± 0.125"
+    data = {"a": [np.float32("nan"), np.float64(1.5), np.inf], "b": (np.int64(3), -np.inf, "x", None, True)}
+    safe = ser.json_safe(data)
+    assert safe == {"a": [None, 1.5, None], "b": [3, None, "x", None, True]}
+    assert type(safe["b"][0]) is int and type(safe["a"][1]) is float
+    json.loads(json.dumps(safe), parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))

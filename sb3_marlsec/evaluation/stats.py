@@ -36,7 +36,15 @@ class MeanCI:
         return self.mean + self.half_width
 
     def __str__(self) -> str:
-        return f"{self.mean:.3f} ± {self.half_width:.3f} (n={self.n})"
+        return f"{format_ci(self.mean, self.half_width)} (n={self.n})"
+
+
+def format_ci(mean: float, half_width: float | None, digits: int = 3) -> str:
+    """``"mean ± half_width"``, or ``"mean ± n/a"`` where there is no CI (one sample: the half-width is NaN,
+    or ``null`` once written to JSON)."""
+    if half_width is None or not math.isfinite(half_width):
+        return f"{mean:.{digits}f} ± n/a"
+    return f"{mean:.{digits}f} ± {half_width:.{digits}f}"
 
 
 def mean_ci(values: Iterable[float], confidence: float = 0.95) -> MeanCI:
