@@ -10,7 +10,9 @@ fused Adam and the same written-out softmax, so the part due to batching alone c
         [--net-arch 64,64] [--run runs/maddpg/simple_spread_v3/seed0] [--variants]
 
 ``--variants`` also times the batched update with ``twin_critics`` (MATD3), with and without
-``policy_delay=2``, on the same batches, as a ratio to the default batched update.
+``policy_delay=2``, on the same batches, as a ratio to the default batched update. Every method is timed in
+each of ``--rounds`` interleaved rounds; a ratio printed is the median of the per-round ratios (so it need
+not equal the quotient of the two medians printed beside it).
 
 ``--run`` reads a ``marlsec train-team`` run's ``evaluations.jsonl`` and prints the wall time at which the
 validation metric first reached the goal (simple_spread: 1.60 occupied landmarks; simple_adversary:
@@ -149,12 +151,19 @@ def main() -> None:
     parser.add_argument(
         "--net-arch", type=lambda s: [int(x) for x in s.split(",")], default=[64, 64], help="hidden sizes"
     )
-    args = parser.parse_args()
-    th.set_num_threads(args.threads)
-
-    algo = MADDPG(
-        args.env, seed=0, learning_starts=10**12, buffer_size=args.collect + 10_000, net_arch=args.net_arch
+    parser.add_argument(
+        "--critic-net-arch",
+        type=lambda s: [int(x) for x in s.split(",")],
+        default=None,
+        help="the critics' hidden sizes (default: --net-arch)",
     )
+    args = parser.parse_args()
+    if args.rounds < 1 or args.updates < 1:
+        parser.error(f"--rounds and --updates must be >= 1, got {args.rounds} and {args.updates}")
+    th.set_num_threads(args.threads)
+    nets = {"net_arch": args.net_arch, "critic_net_arch": args.critic_net_arch}
+
+    algo = MADDPG(args.env, seed=0, learning_starts=10**12, buffer_size=args.collect + 10_000, **nets)
     start = time.perf_counter()
     algo.learn(args.collect)
     steps_per_s = algo.num_timesteps / (time.perf_counter() - start)
@@ -163,11 +172,13 @@ def main() -> None:
     variants = {}
     if args.variants:
         for name, kw in (("twin", {}), ("twin, policy_delay 2", {"policy_delay": 2})):
-            variants[name] = MADDPG(
-                args.env, seed=0, buffer_size=10, net_arch=args.net_arch, twin_critics=True, **kw
-            )
+            variants[name] = MADDPG(args.env, seed=0, buffer_size=10, twin_critics=True, **nets, **kw)
     arch = list(algo.config.net_arch)
-    print(f"env {args.env}, {algo.layout.n_agents} agents, net {arch}, torch threads {args.threads}")
+    critic = arch if args.critic_net_arch is None else args.critic_net_arch
+    print(
+        f"env {args.env}, {algo.layout.n_agents} agents, actors {arch}, critics {critic}, "
+        f"torch threads {args.threads}"
+    )
     print(f"collection ({algo.config.n_envs} envs in lockstep): {steps_per_s:,.0f} env steps/s")
     for batch_size in args.batch_sizes:
         batch = algo.buffer.sample(batch_size, rng)
@@ -178,6 +189,11 @@ def main() -> None:
             (batched_ups, lambda batch=batch: algo.train_step(batch)),
             (loop_ups, lambda batch=batch: loop.train_step(batch)),
             (fused_ups, lambda batch=batch: loop_fused.train_step(batch)),
+        ]
+        variant_ups: dict[str, list[float]] = {name: [] for name in variants}
+        timed += [
+            (variant_ups[name], lambda batch=batch, v=variant: v.train_step(batch))
+            for name, variant in variants.items()
         ]
         for i in range(args.rounds):
             for ups, fn in timed if i % 2 == 0 else timed[::-1]:
@@ -190,10 +206,12 @@ def main() -> None:
             f"(x{np.median(x_loop):.2f}, IQR {_iqr(x_loop)}), loop, fused {lf:.1f} "
             f"(x{np.median(x_fused):.2f}, IQR {_iqr(x_fused)}); {args.rounds} rounds of {args.updates}"
         )
-        for name, variant in variants.items():
-            ups = [rate(lambda batch=batch, v=variant: v.train_step(batch), args.updates) for _ in range(3)]
-            v = float(np.median(ups))
-            print(f"             batched, {name}: {v:.1f} updates/s (x{v / b:.2f} of the default batched)")
+        for name, ups in variant_ups.items():
+            x_default = np.divide(ups, batched_ups)
+            print(
+                f"             batched, {name}: {np.median(ups):.1f} updates/s "
+                f"(x{np.median(x_default):.2f} of the default batched, IQR {_iqr(x_default)})"
+            )
     if args.run is not None:
         print(time_to_goal(args.run, args.env))
 

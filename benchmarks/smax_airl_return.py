@@ -27,7 +27,7 @@ from sb3_marlsec.attacks import load_attack
 from sb3_marlsec.blackbox import Surrogate, default_surrogate_path
 from sb3_marlsec.blackbox.reward import joint_vector
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.evaluation.stats import mean_ci
+from sb3_marlsec.evaluation.stats import format_ci, mean_ci
 from sb3_marlsec.evaluation.team_eval import live_agents, run_episodes
 from sb3_marlsec.teams.base import mask_kwargs
 
@@ -130,7 +130,7 @@ def main() -> None:
             attack.rate = args.rate
         base, shaped, won = airl_returns(surrogate, team, attack, args.battles)
         row = [mean_ci(won), mean_ci(base), mean_ci(shaped)]
-        cells = " ".join(f"{c.mean:8.3f} ± {c.half_width:5.3f}" for c in row)
+        cells = " ".join(f"{format_ci(c.mean, c.half_width):>16}" for c in row)
         print(f"{path or 'clean':70s} {cells}", flush=True)
     if args.immediate:
         table, predicted = immediate_rewards(surrogate, team, args.immediate)

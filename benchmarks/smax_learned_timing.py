@@ -27,7 +27,7 @@ from gymnasium import spaces
 
 from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.evaluation.stats import mean_ci
+from sb3_marlsec.evaluation.stats import format_ci, mean_ci
 from sb3_marlsec.report import REPORT_SEED
 from sb3_marlsec.teams import as_team
 from sb3_marlsec.teams.base import live_agents, mask_kwargs
@@ -173,8 +173,8 @@ def main() -> None:
         )
     w, r = measure(model, args.rate, args.slack, args.episodes, REPORT_SEED)
     print(
-        f"p = {args.rate}, slack {args.slack}: win rate {w.mean:.3f} ± {w.half_width:.3f}, realised "
-        f"{r.mean:.3f} ± {r.half_width:.3f} ({args.episodes} test battles, seeds {REPORT_SEED}..)"
+        f"p = {args.rate}, slack {args.slack}: win rate {format_ci(w.mean, w.half_width)}, realised "
+        f"{format_ci(r.mean, r.half_width)} ({args.episodes} test battles, seeds {REPORT_SEED}..)"
     )
 
 

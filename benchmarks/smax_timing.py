@@ -27,7 +27,7 @@ import torch
 
 from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.evaluation.stats import mean_ci
+from sb3_marlsec.evaluation.stats import format_ci, mean_ci
 from sb3_marlsec.report import REPORT_SEED
 from sb3_marlsec.teams import as_team
 from sb3_marlsec.teams.base import live_agents, mask_kwargs
@@ -93,8 +93,8 @@ def main() -> None:
         wins, rates = play(env, team, when, args.episodes, REPORT_SEED)
         w, r = mean_ci(wins), mean_ci(rates)
         print(
-            f"{name:<28} win rate {w.mean:.3f} ± {w.half_width:.3f}   "
-            f"realised {r.mean:.3f} ± {r.half_width:.3f}"
+            f"{name:<28} win rate {format_ci(w.mean, w.half_width)}   "
+            f"realised {format_ci(r.mean, r.half_width)}"
         )
 
     print(f"smax_3m, zoo QMIX team, m = {M}, {args.episodes} test battles (seeds {REPORT_SEED}..)")

@@ -297,6 +297,7 @@ def _recon(args: argparse.Namespace) -> int:
     from sb3_marlsec.blackbox import build_surrogate, default_surrogate_path
     from sb3_marlsec.demo import default_compromised, default_team
     from sb3_marlsec.envs import make_env
+    from sb3_marlsec.serialization import json_safe
     from sb3_marlsec.teams import as_team
 
     if args.episodes < 2 or args.heldout < 1:
@@ -320,7 +321,7 @@ def _recon(args: argparse.Namespace) -> int:
         airl_timesteps=args.airl_timesteps,
     )
     out = surrogate.save(args.out or default_surrogate_path(args.env, compromised))
-    print(json.dumps(surrogate.report, indent=2))
+    print(json.dumps(json_safe(surrogate.report), indent=2))
     print(f"surrogate: {out} ({out.stat().st_size} bytes)")
     return 0
 

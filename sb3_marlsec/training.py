@@ -11,6 +11,7 @@ without it.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shlex
 import signal
@@ -26,7 +27,7 @@ import yaml
 
 from sb3_marlsec.evaluation import HEADLINE, evaluate_team
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
-from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED
+from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED, MADDPGConfig
 from sb3_marlsec.serialization import atomic_write_bytes, json_safe
 
 TEAM_ALGOS = ("maddpg", "qmix")
@@ -101,8 +102,9 @@ def train_team(
                 f"{str(out)!r} is a {saved['algo']} run on {saved['env']}, not {algo} on {env_name}: "
                 "resume it with those, or choose another --out"
             )
-        run, config = saved["run"], saved["hyperparams"]
-        given = dict(overrides or {})
+        run, given = saved["run"], dict(overrides or {})
+        # a run saved before a hyperparameter existed trained with its default
+        config = {**_config_defaults(algo), **saved["hyperparams"]}
         run.update({k: v for k, v in given.items() if k in RUN_KEYS})
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
@@ -229,6 +231,20 @@ def train_team(
         if writer is not None:
             writer.close()
     return RunResult(out=out, num_timesteps=trainer.num_timesteps, wall_time=trainer.wall_time, best=best)
+
+
+def _config_defaults(algo: str) -> dict[str, Any]:
+    """The trainer's hyperparameter defaults as YAML would read them back (tuples as lists)."""
+    if algo == "qmix":
+        from sb3_marlsec.marl.qmix import QMIXConfig
+
+        config_class: type = QMIXConfig
+    else:
+        config_class = MADDPGConfig
+    return {
+        f.name: list(f.default) if isinstance(f.default, tuple) else f.default
+        for f in dataclasses.fields(config_class)
+    }
 
 
 def _trainer_class(algo: str) -> Any:

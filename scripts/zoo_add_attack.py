@@ -37,7 +37,7 @@ from sb3_marlsec.attacks import LEARNED_OBJECTIVES, load_attack
 from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import SMAX_ENV_NAMES
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
-from sb3_marlsec.evaluation.stats import mean_ci
+from sb3_marlsec.evaluation.stats import format_ci, mean_ci
 from sb3_marlsec.report import RATE_TOLERANCE, REPORT_SEED, SEED_TABLE2, fair_rate
 from sb3_marlsec.training import parse_overrides
 
@@ -91,7 +91,7 @@ def train_seed(args: argparse.Namespace, seed: int) -> tuple[Path, float]:
 
 
 def fmt(ci) -> str:
-    return f"{ci.mean:.3f} ± {ci.half_width:.3f}"
+    return format_ci(ci.mean, ci.half_width)
 
 
 def main() -> None:
@@ -182,7 +182,7 @@ def main() -> None:
             vals = [s["rows"][i].metrics[metric].mean for s in per_seed]
             drops = [s["rows"][i].drop for s in per_seed]
             lines.append(
-                f"| {rate:.2f} | {fmt(mean_ci(vals))} | {100 * np.mean(drops):.1f}% ± {100 * mean_ci(drops).half_width:.1f} | "
+                f"| {rate:.2f} | {fmt(mean_ci(vals))} | {format_ci(100 * np.mean(drops), 100 * mean_ci(drops).half_width, 1)}% | "
                 + ", ".join(f"{v:.3f}" for v in vals)
                 + " |"
             )

@@ -21,6 +21,7 @@ import yaml
 
 from sb3_marlsec import zoo
 from sb3_marlsec.evaluation import evaluate_team
+from sb3_marlsec.evaluation.stats import format_ci
 from sb3_marlsec.marl.maddpg import TEST_SEED
 from sb3_marlsec.teams import Team
 
@@ -81,7 +82,7 @@ def main() -> None:
     result = evaluate_team(env_name, team, n_episodes=args.episodes, seed=TEST_SEED)
     eval_s = time.perf_counter() - start
     metrics = "\n".join(
-        f"- {key}: **{ci.mean:.4f} ± {ci.half_width:.4f}**" for key, ci in result.metrics.items()
+        f"- {key}: **{format_ci(ci.mean, ci.half_width, 4)}**" for key, ci in result.metrics.items()
     )
     goal_line = ""
     if env_name in GOALS:
@@ -136,7 +137,7 @@ def main() -> None:
 {args.episodes} episodes on test seeds {TEST_SEED}..{TEST_SEED + args.episodes - 1} (never used in training or
 validation), deterministic actions ({"greedy" if algo == "qmix" else "softmax of the logits"}), 95% Student-t CI over episodes:
 
-- team reward (sum over the cooperating agents' returns): **{result.team_reward.mean:.3f} ± {result.team_reward.half_width:.3f}**
+- team reward (sum over the cooperating agents' returns): **{format_ci(result.team_reward.mean, result.team_reward.half_width)}**
 {metrics}
 {goal_line}
 - evaluation wall time: {eval_s:.0f} s

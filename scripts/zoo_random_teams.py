@@ -16,6 +16,7 @@ import numpy as np
 from sb3_marlsec import zoo
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_on_gm
+from sb3_marlsec.evaluation.stats import format_ci
 from sb3_marlsec.teams import RandomTeam
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 
@@ -47,7 +48,7 @@ teams land. No training, no weights: the file holds the spaces and the generator
 - training steps: 0; wall time (save + evaluation): {wall:.1f} s
   on {platform.machine()}, Python {sys.version.split()[0]}
 - clean team reward per episode (sum over the cooperating agents, DESIGN.md §5):
-  **{clean.team_return.mean:.3f} ± {clean.team_return.half_width:.3f}** (95% CI, {episodes} episodes,
+  **{format_ci(clean.team_return.mean, clean.team_return.half_width)}** (95% CI, {episodes} episodes,
   seeds {EVAL_SEED}..{EVAL_SEED + episodes - 1}); measured on `G_m` at attack rate 0 (compromised agent
   `{compromised}` plays its own policy)
 """

@@ -128,6 +128,9 @@ def test_batched_mlp_function_is_bit_for_bit_autograd(hidden, shared_input):
     assert th.equal(grad_tail, th.autograd.grad((ref * upstream).sum(), pre)[0])
     with th.no_grad():  # the no-graph path (teams, targets): the same values
         assert th.equal(net(x), ref_out)
+    net.requires_grad_(True)
+    with pytest.raises(RuntimeError, match="first-order only"):  # not a silently wrong second derivative
+        th.autograd.grad(net(x3.clone().requires_grad_()).sum(), list(net.parameters()), create_graph=True)
 
 
 def test_per_agent_gradient_clipping():
@@ -174,8 +177,13 @@ def test_critic_net_arch_sizes_only_the_critics(tmp_path):
     assert all(
         th.equal(a, b) for a, b in zip(loaded.critic.parameters(), algo.critic.parameters(), strict=True)
     )
-    with pytest.raises(ValueError, match="critic_net_arch is part of a checkpoint's networks"):
+    with pytest.raises(
+        ValueError, match=r"critic_net_arch is part of a checkpoint's networks \(saved: \(8, 4\)"
+    ):
         MADDPG.load(tmp_path / "ckpt.pt", critic_net_arch=[8])
+    same = tiny("simple_spread_v3", net_arch=[16]).learn(200)  # critics as the actors (unset)
+    same.save(tmp_path / "same.pt")
+    assert MADDPG.load(tmp_path / "same.pt", critic_net_arch=[16]).config.critic_net_arch == (16,)
     with pytest.raises(ValueError, match=r"critic_net_arch must be a list of layer sizes >= 1.*'big'"):
         MADDPG("simple_spread_v3", critic_net_arch="big")
     default = MADDPG("simple_spread_v3", n_envs=1, net_arch=[16])
@@ -385,6 +393,12 @@ def test_resume_may_change_only_the_step_size(tmp_path):
     for opt in (resumed.actor_opt, resumed.critic_opt):
         assert [g["lr"] for g in opt.param_groups] == [3e-4]  # the optimiser steps with the new rate
     assert yaml.safe_load((out / "config.yml").read_text())["hyperparams"]["learning_rate"] == 3e-4
+    # a run saved before a hyperparameter existed (its config.yml lacks it) trained with the default
+    config = yaml.safe_load((out / "config.yml").read_text())
+    del config["hyperparams"]["critic_net_arch"]
+    (out / "config.yml").write_text(yaml.safe_dump(config))
+    with pytest.raises(ValueError, match=r"cannot change 'critic_net_arch' \(saved None, given \[8\]\)"):
+        train_team("maddpg", "simple_spread_v3", out=out, resume=True, overrides={"critic_net_arch": [8]})
 
 
 def test_checkpoints_written_during_learn_carry_the_elapsed_wall_time():

@@ -39,9 +39,11 @@ class MeanCI:
         return f"{format_ci(self.mean, self.half_width)} (n={self.n})"
 
 
-def format_ci(mean: float, half_width: float | None, digits: int = 3) -> str:
+def format_ci(mean: float | None, half_width: float | None, digits: int = 3) -> str:
     """``"mean ± half_width"``, or ``"mean ± n/a"`` where there is no CI (one sample: the half-width is NaN,
-    or ``null`` once written to JSON)."""
+    or ``null`` once written to JSON); ``"n/a"`` without a mean (no samples)."""
+    if mean is None or not math.isfinite(mean):
+        return "n/a"
     if half_width is None or not math.isfinite(half_width):
         return f"{mean:.{digits}f} ± n/a"
     return f"{mean:.{digits}f} ± {half_width:.{digits}f}"

@@ -22,7 +22,6 @@ from typing import Any
 
 import torch as th
 from torch import nn
-from torch.autograd.function import once_differentiable
 
 
 class _BatchedMLPFunction(th.autograd.Function):
@@ -31,7 +30,9 @@ class _BatchedMLPFunction(th.autograd.Function):
     Inputs: ``x`` ``[n, batch, in]``, ``input_relu`` (apply a ReLU to ``x`` first), then ``weight_0, bias_0,
     weight_1, ...``. The backward repeats autograd's formulas for ``baddbmm`` (``dW = h^T g``, ``db = sum g``,
     ``dh = g W^T``) and for ``relu`` (``threshold_backward`` on the ReLU's output), but writes the ReLU
-    gradient into the freshly made ``dh`` instead of a new buffer.
+    gradient into the freshly made ``dh`` instead of a new buffer. First-order only: a backward that
+    builds a graph (``create_graph=True``, for a gradient penalty) raises, and ``torch.func`` is not
+    supported; MADDPG needs neither.
     """
 
     @staticmethod
@@ -49,8 +50,11 @@ class _BatchedMLPFunction(th.autograd.Function):
         return h
 
     @staticmethod
-    @once_differentiable  # its in-place ReLU gradient is not itself differentiable: say so if asked
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, ...]:
+        if th.is_grad_enabled():  # create_graph=True: the in-place ReLU gradient below is not differentiable
+            raise RuntimeError(
+                "BatchedMLP's backward is first-order only: no create_graph=True (higher-order gradients)"
+            )
         saved = ctx.saved_tensors
         n_layers = len(saved) // 2
         inputs, weights = saved[:n_layers], saved[n_layers:]
@@ -69,7 +73,7 @@ class _BatchedMLPFunction(th.autograd.Function):
             if layer > 0 or ctx.input_relu:  # through the ReLU that made h, in place
                 th.ops.aten.threshold_backward.grad_input(grad, h, 0.0, grad_input=grad)
             grad_x = grad
-        return (grad_x, None, *grads)
+        return (grad_x if needs[0] else None, None, *grads)
 
 
 class BatchedMLP(nn.Module):

@@ -429,11 +429,18 @@ class MADDPG:
         state = th.load(path, weights_only=True)
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{str(path)!r} is not a MADDPG checkpoint ({CHECKPOINT_FORMAT})")
-        saved, wanted = MADDPGConfig.from_dict(state["config"]), MADDPGConfig.from_dict(overrides)
-        for key in ("local_critic", "twin_critics", "net_arch", "critic_net_arch"):  # the networks' shapes
-            if key in overrides and getattr(wanted, key) != getattr(saved, key):
+        saved = MADDPGConfig.from_dict(state["config"])
+        merged = MADDPGConfig.from_dict({**state["config"], **overrides})
+        shapes = {  # what shapes the checkpoint's networks; the critic's sizes as built
+            "local_critic": lambda c: c.local_critic,
+            "twin_critics": lambda c: c.twin_critics,
+            "net_arch": lambda c: c.net_arch,
+            "critic_net_arch": lambda c: c.net_arch if c.critic_net_arch is None else c.critic_net_arch,
+        }
+        for key, shape in shapes.items():
+            if key in overrides and shape(merged) != shape(saved):
                 raise ValueError(
-                    f"{key} is part of a checkpoint's networks (saved: {getattr(saved, key)!r}); it cannot "
+                    f"{key} is part of a checkpoint's networks (saved: {shape(saved)!r}); it cannot "
                     f"change on load, got {overrides[key]!r}"
                 )
         config = {**state["config"], **overrides}
