@@ -207,7 +207,8 @@ def _zoo(args: argparse.Namespace) -> int:
         print(f"{len(entries)} zoo entries verified")
         return 0
     if args.json:
-        print(json.dumps([{k: v for k, v in vars(e).items() if k != "root"} for e in entries], indent=2))
+        listed = [{**{k: v for k, v in vars(e).items() if k != "root"}, "path": str(e.path)} for e in entries]
+        print(json.dumps(listed, indent=2))
         return 0
     rows = [("id", "kind", "algo", "env", "box", "file")]
     rows += [(e.id, e.kind, e.algo, e.env, e.box or "-", e.file) for e in entries]

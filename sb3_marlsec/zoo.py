@@ -127,7 +127,10 @@ def verified_path(entry: ZooEntry) -> Path:
 
 def load_team_id(entry_id: str, *, root: str | os.PathLike[str] | None = None) -> Team:
     """Load team entry ``entry_id`` (``"<algo>/<env>"``), sha256-checked, never unpickled."""
-    return Team.load(verified_path(get_entry(entry_id, kind="team", root=root)))
+    team = Team.load(verified_path(get_entry(entry_id, kind="team", root=root)))
+    if root is None:  # the installed zoo: an attack against it names the id, wherever it is installed
+        team.source = f"zoo:{entry_id}"
+    return team
 
 
 def load_team(algo: str, env: str, *, root: str | os.PathLike[str] | None = None) -> Team:

@@ -134,6 +134,26 @@ def test_black_box_counterfactual_trains_on_noise_rewards_with_hidden_policies(s
     assert rows[0].realised_rate.mean == 1.0
 
 
+def test_registered_env_takes_a_surrogate_for_the_black_box(surrogate, tmp_path):
+    """``gymnasium.make("sb3_marlsec/CompromisedAgent-v0", box="black", surrogate=PATH)`` builds G_m on the
+    surrogate's models (API.md lists ``box`` among its kwargs); without one, the error says how to get one."""
+    import gymnasium as gym
+    from stable_baselines3.common.env_checker import check_env
+
+    import sb3_marlsec
+    from sb3_marlsec.blackbox.surrogate import ModelCounterfactualKL
+
+    path = surrogate.save(tmp_path / "surrogate.npz")
+    kwargs = {"env_name": ENV, "team": f"zoo:maddpg/{ENV}", "compromised": "agent_0", "box": "black"}
+    g = gym.make(sb3_marlsec.ENV_ID, objective="counterfactual", surrogate=str(path), **kwargs)
+    assert isinstance(g.unwrapped.objective, ModelCounterfactualKL)
+    check_env(g.unwrapped)
+    with pytest.raises(ValueError, match=r"needs surrogate=<path.*marlsec recon --env simple_spread_v3"):
+        gym.make(sb3_marlsec.ENV_ID, objective="counterfactual", **kwargs)
+    with pytest.raises(ValueError, match="needs a reward recovered by AIRL"):
+        gym.make(sb3_marlsec.ENV_ID, objective="zero_sum", surrogate=str(path), **kwargs)
+
+
 def test_black_box_zero_sum_needs_airl(surrogate):
     team = zoo.load_team("maddpg", ENV)
     with pytest.raises(ValueError, match="needs a reward recovered by AIRL"):

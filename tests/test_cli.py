@@ -21,7 +21,10 @@ def test_zoo_list_prints_the_table(capsys):
     code, out, _ = run(["zoo", "list"], capsys)
     assert code == 0 and "random/simple_spread_v3" in out and out.splitlines()[0].startswith("id")
     code, out, _ = run(["zoo", "list", "--json"], capsys)
-    assert code == 0 and any(e["id"] == "random/simple_adversary_v3" for e in json.loads(out))
+    listed = {e["id"]: e for e in json.loads(out)}
+    assert code == 0 and "random/simple_adversary_v3" in listed
+    entry = listed["random/simple_adversary_v3"]  # API.md's fields: path (absolute) and card
+    assert Path(entry["path"]).is_file() and Path(entry["path"]).name == Path(entry["file"]).name
     code, out, _ = run(["zoo", "verify"], capsys)
     assert code == 0 and "verified" in out
 

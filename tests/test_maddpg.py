@@ -484,3 +484,12 @@ def test_team_from_target_is_the_polyak_averaged_actor():
         np.testing.assert_array_equal(last.team.parameters()[key], last.actor.state_dict()[key].numpy())
     with pytest.raises(ValueError, match="'team_from_target' must be true or false, got 'yes'"):
         MADDPG("simple_spread_v3", team_from_target="yes")
+
+
+def test_both_trainers_import_from_marl():
+    """API.md: ``from sb3_marlsec.marl import MADDPG, QMIX`` (QMIX's module loads without JAX)."""
+    from sb3_marlsec.marl import QMIX, QMIXConfig, qmix
+
+    assert QMIX is qmix.QMIX and QMIXConfig is qmix.QMIXConfig
+    with pytest.raises(ImportError, match="cannot import name 'DDPG'"):
+        from sb3_marlsec.marl import DDPG  # noqa: F401

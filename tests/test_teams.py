@@ -135,6 +135,38 @@ def test_as_team_normalises_at_the_door(tmp_path, spread_env):
         as_team(lambda obs: {})
 
 
+def test_a_training_checkpoint_is_a_team(tmp_path, spread_env):
+    """API.md: adapters turn MADDPG checkpoints into a Team (``as_team``, the registered env's ``team=``);
+    the team records where it came from, so an attack made against it loads without ``team=``."""
+    from sb3_marlsec.attacks import load_attack, make_attack
+    from sb3_marlsec.marl import MADDPG
+
+    algo = MADDPG(
+        "simple_spread_v3",
+        n_envs=2,
+        batch_size=32,
+        learning_starts=100,
+        train_freq=50,
+        net_arch=[16],
+        buffer_size=2000,
+    ).learn(300)
+    algo.save(tmp_path / "checkpoint.pt")
+    team = as_team(tmp_path / "checkpoint.pt", spread_env)
+    obs, _ = spread_env.reset(seed=3)
+    want = algo.team.act(obs)
+    assert all(np.array_equal(a, want[k]) for k, a in team.act(obs).items())
+    assert team.source == str(tmp_path / "checkpoint.pt")
+    attack = make_attack("random", team=team, env_name="simple_spread_v3", compromised="agent_0", rate=0.5)
+    attack.save(tmp_path / "attack.npz")
+    assert load_attack(tmp_path / "attack.npz").team.source == str(tmp_path / "checkpoint.pt")
+    other = tmp_path / "other.pt"
+    import torch as th
+
+    th.save({"weights": th.zeros(2)}, other)
+    with pytest.raises(ValueError, match="other.pt' is a torch file but not a MADDPG or QMIX checkpoint"):
+        as_team(other)
+
+
 def test_load_errors_name_the_file(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.npz"):
         Team.load(tmp_path / "missing.npz")

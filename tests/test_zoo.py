@@ -94,6 +94,20 @@ def test_zoo_team_round_trips_through_team_load():
     assert np.isclose(sum(team.action_probs(obs)["agent_0"]), 1.0)
 
 
+def test_an_attack_on_a_loaded_zoo_team_remembers_its_id(tmp_path):
+    """API.md's ``attack.save(p); type(attack).load(p)`` for an attack made against ``zoo.load_team(...)``
+    (it used to need ``team=`` again: a Team object left no reference to save)."""
+    from sb3_marlsec.attacks import make_attack
+
+    team = zoo.load_team("random", "simple_spread_v3")
+    assert team.source == "zoo:random/simple_spread_v3"
+    attack = make_attack("random", team=team, env_name="simple_spread_v3", compromised="agent_0", rate=0.5)
+    attack.save(tmp_path / "a.npz")
+    back = type(attack).load(tmp_path / "a.npz")
+    obs, _ = make_env("simple_spread_v3").reset(seed=0)
+    assert back.rate == 0.5 and set(back.team.act(obs)) == set(obs)
+
+
 @pytest.mark.parametrize("env", ["simple_spread_v3", "simple_adversary_v3"])
 def test_zoo_attackers_load_frozen_and_act(env):
     team = zoo.load_team("maddpg", env)

@@ -47,7 +47,8 @@ def make_attack(
     """
     if name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
-    team_ref = str(team) if isinstance(team, (str, os.PathLike)) else None
+    # what a saved attack names as its victims: the zoo id or path given, or the one a loaded team came from
+    team_ref = str(team) if isinstance(team, (str, os.PathLike)) else getattr(team, "source", None)
     victims: Team = as_team(team, make_env(env_name, **dict(env_kwargs or {})))
     if name in LEARNED_OBJECTIVES:
         return LearnedAttack(

@@ -186,23 +186,9 @@ class LearnedAttack(Attack):
         """White box: the objective on the true game. Black box: on the surrogate's models."""
         if self.box == "white":
             return OBJECTIVES[LEARNED_OBJECTIVES[self.objective]]()
-        if self.objective == "counterfactual":
-            from sb3_marlsec.blackbox.surrogate import ModelCounterfactualKL
+        from sb3_marlsec.blackbox.surrogate import surrogate_objective
 
-            return ModelCounterfactualKL(self.surrogate)
-        if self.surrogate.reward is None:
-            raise ValueError(
-                f"the black-box {self.objective} attack needs a reward recovered by AIRL and this surrogate "
-                "has none: rebuild it with `marlsec recon --airl-timesteps N` "
-                "(build_surrogate(..., airl_timesteps=N))"
-            )
-        if self.recovered_reward == "debiased":
-            from sb3_marlsec.blackbox.surrogate import DebiasedRecoveredZeroSum
-
-            return DebiasedRecoveredZeroSum(self.surrogate)
-        from sb3_marlsec.blackbox.reward import RecoveredZeroSum
-
-        return RecoveredZeroSum(self.surrogate.reward, shaped=self.recovered_reward == "shaped")
+        return surrogate_objective(self.objective, self.surrogate, self.recovered_reward)
 
     @property
     def surrogate_parts(self) -> tuple[str, ...]:  # type: ignore[override]

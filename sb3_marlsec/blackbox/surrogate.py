@@ -425,3 +425,33 @@ class DebiasedRecoveredZeroSum(Objective):
         if transition.attacked:
             value, self._pending = value + self._pending, 0.0
         return value
+
+
+def surrogate_objective(objective: str, surrogate: Surrogate, recovered_reward: str = "base") -> Objective:
+    """The black-box version of a learned attack's objective, on the surrogate's models (DESIGN.md §4).
+
+    ``"counterfactual"``: KL through ``T_Phi`` and the BC clones (:class:`ModelCounterfactualKL`);
+    ``"zero_sum"``: minus the AIRL reward, ``recovered_reward`` ``"base"`` (``g``), ``"shaped"`` (AIRL's
+    potential-shaped reward) or ``"debiased"`` (:class:`DebiasedRecoveredZeroSum`).
+
+    :raises ValueError: for another objective, or a zero-sum objective on a surrogate without a reward.
+    """
+    if objective == "counterfactual":
+        return ModelCounterfactualKL(surrogate)
+    if objective != "zero_sum":
+        raise ValueError(f"no black-box objective {objective!r}; valid: ['counterfactual', 'zero_sum']")
+    if surrogate.reward is None:
+        raise ValueError(
+            f"the black-box {objective} attack needs a reward recovered by AIRL and this surrogate "
+            "has none: rebuild it with `marlsec recon --airl-timesteps N` "
+            "(build_surrogate(..., airl_timesteps=N))"
+        )
+    if recovered_reward == "debiased":
+        return DebiasedRecoveredZeroSum(surrogate)
+    if recovered_reward not in ("base", "shaped"):
+        raise ValueError(
+            f"unknown recovered_reward {recovered_reward!r}; valid: ['base', 'shaped', 'debiased']"
+        )
+    from sb3_marlsec.blackbox.reward import RecoveredZeroSum
+
+    return RecoveredZeroSum(surrogate.reward, shaped=recovered_reward == "shaped")

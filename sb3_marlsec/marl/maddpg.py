@@ -423,6 +423,30 @@ class MADDPG:
         th.save(self.state_dict(include_buffer=include_buffer), buffer)
         return atomic_write_bytes(path, buffer.getvalue())
 
+    @staticmethod
+    def team_from_checkpoint(path: str | os.PathLike[str]) -> MADDPGTeam:
+        """The :attr:`team` of a :meth:`save` checkpoint, without rebuilding the trainer or its buffer."""
+        state = th.load(path, weights_only=True, mmap=True)
+        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{str(path)!r} is not a MADDPG checkpoint ({CHECKPOINT_FORMAT})")
+        config = MADDPGConfig.from_dict(state["config"])
+        probe = make_env(state["env_name"], **state["env_kwargs"])
+        agents = list(probe.possible_agents)
+        action_spaces = {a: probe.action_space(a) for a in agents}
+        observation_spaces = {a: probe.observation_space(a) for a in agents}
+        layout = AgentLayout.from_spaces(observation_spaces, action_spaces)
+        actor = BatchedMLP(layout.n_agents, layout.max_obs, config.net_arch, layout.max_act)
+        actor.load_state_dict(state["actor_target" if config.team_from_target else "actor"])
+        team = MADDPGTeam(
+            actor,
+            layout,
+            action_spaces=action_spaces,
+            observation_spaces=observation_spaces,
+            hidden=config.net_arch,
+        )
+        team.source = str(path)
+        return team
+
     @classmethod
     def load(cls, path: str | os.PathLike[str], **overrides: Any) -> MADDPG:
         """Rebuild a trainer from :meth:`save`'s checkpoint (``overrides`` replace hyperparameters)."""

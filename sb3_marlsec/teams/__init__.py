@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import os
+import zipfile
 from collections.abc import Mapping
 from typing import Any
 
@@ -58,7 +59,7 @@ def _as_team(obj: Any, env: ParallelEnv | None) -> Team:
 
         return zoo.load_team_id(obj[len(ZOO_PREFIX) :])
     if isinstance(obj, (str, os.PathLike)):
-        return Team.load(obj)
+        return _team_from_checkpoint(obj) if _is_torch_file(obj) else Team.load(obj)
     if isinstance(obj, Mapping) and all(isinstance(m, (BaseAlgorithm, BasePolicy)) for m in obj.values()):
         return SB3Team(obj)
     if env is None:
@@ -75,4 +76,33 @@ def _as_team(obj: Any, env: ParallelEnv | None) -> Team:
     raise TypeError(
         f"cannot make a team from {type(obj).__name__}; expected a Team, a path, 'zoo:<id>', "
         "an SB3 model/policy, a mapping agent -> model, or a callable"
+    )
+
+
+def _is_torch_file(path: str | os.PathLike[str]) -> bool:
+    """A ``torch.save`` file (a zip archive holding ``<name>/data.pkl``), as trainer checkpoints are."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return any(name.endswith("/data.pkl") for name in archive.namelist())
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
+def _team_from_checkpoint(path: str | os.PathLike[str]) -> Team:
+    """The team of a MADDPG or QMIX training checkpoint (``marlsec train-team``'s ``checkpoint.pt``)."""
+    import torch as th
+
+    from sb3_marlsec.marl import maddpg, qmix
+
+    state = th.load(path, weights_only=True, mmap=True)  # torch's restricted unpickler: tensors, plain data
+    kind = state.get("format") if isinstance(state, dict) else None
+    if kind == maddpg.CHECKPOINT_FORMAT:
+        return maddpg.MADDPG.team_from_checkpoint(path)
+    if kind == qmix.CHECKPOINT_FORMAT:
+        team = qmix.QMIX.load(path).team  # builds the SMAX env: needs the smax extra
+        team.source = str(path)
+        return team
+    raise ValueError(
+        f"{str(path)!r} is a torch file but not a MADDPG or QMIX checkpoint (format {kind!r}); "
+        "a team is a saved team (.npz), a training checkpoint, or 'zoo:<algo>/<env>'"
     )

@@ -86,6 +86,10 @@ class Team(ABC):
 
     :param action_spaces: each agent's action space (agent ids in the env's order).
     :param observation_spaces: each agent's observation space, if known; used to check a team fits an env.
+
+    ``source`` is where a loaded team came from (``"zoo:<id>"`` or the file it was read from; ``None`` for
+    one built in memory): an attack made against it records it, so the saved attack loads without
+    ``team=``.
     """
 
     #: Written into saved files; selects the class in :meth:`Team.load`.
@@ -106,6 +110,7 @@ class Team(ABC):
     ) -> None:
         if not action_spaces:
             raise ValueError("a team needs at least one agent (action_spaces is empty)")
+        self.source: str | None = None
         self.action_spaces: dict[AgentID, spaces.Space] = dict(action_spaces)
         self.observation_spaces: dict[AgentID, spaces.Space] | None = (
             dict(observation_spaces) if observation_spaces is not None else None
@@ -213,12 +218,14 @@ class Team(ABC):
         observation_spaces = (
             None if obs_meta is None else {a: space_from_json(s) for a, s in obs_meta.items()}
         )
-        return target._from_saved(
+        team = target._from_saved(
             meta.get("config", {}),
             arrays,
             action_spaces=action_spaces,
             observation_spaces=observation_spaces,
         )
+        team.source = str(path)  # an attack made against it records this (``make_attack``'s team_ref)
+        return team
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(agents={self.agents})"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -18,13 +19,15 @@ def make_compromised_env(
     team: Any,
     compromised: str,
     *,
-    objective: str = "zero_sum",
+    objective: Any = "zero_sum",
     box: str = "white",
     attack_rate: float = 1.0,
     timing: str = "bernoulli",
     team_agents: Sequence[str] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
     render_mode: str | None = None,
+    surrogate: str | os.PathLike[str] | None = None,
+    recovered_reward: str = "base",
 ) -> CompromisedAgentEnv:
     """Build ``G_m`` from plain data, for ``gymnasium.make``.
 
@@ -33,7 +36,22 @@ def make_compromised_env(
     :param compromised: the compromised agent's id.
     :param env_kwargs: passed to ``make_env``.
     :param render_mode: passed to ``make_env`` (gymnasium's ``render_mode``).
+    :param surrogate: ``box="black"`` with ``objective="zero_sum"`` or ``"counterfactual"``: the saved
+        surrogate (``marlsec recon``'s ``surrogate.npz``) whose models stand in for the true game.
+    :param recovered_reward: the black-box zero-sum reward (``"base"``, ``"shaped"``, ``"debiased"``).
     """
+    if box == "black" and objective in ("zero_sum", "counterfactual"):
+        from sb3_marlsec.blackbox import default_surrogate_path
+
+        if surrogate is None:
+            raise ValueError(
+                f"box='black' with objective {objective!r} needs surrogate=<path of a saved surrogate> "
+                f"(`marlsec recon --env {env_name} --compromised {compromised}` writes one, by default to "
+                f"{str(default_surrogate_path(env_name, compromised))!r})"
+            )
+        from sb3_marlsec.blackbox.surrogate import Surrogate, surrogate_objective
+
+        objective = surrogate_objective(objective, Surrogate.load(surrogate), recovered_reward)
     kwargs = dict(env_kwargs or {})
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
