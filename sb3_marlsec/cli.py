@@ -207,7 +207,10 @@ def _zoo(args: argparse.Namespace) -> int:
         print(f"{len(entries)} zoo entries verified")
         return 0
     if args.json:
-        listed = [{**{k: v for k, v in vars(e).items() if k != "root"}, "path": str(e.path)} for e in entries]
+        listed = [
+            {**{k: v for k, v in vars(e).items() if k != "root"}, "path": str(e.path.resolve())}
+            for e in entries
+        ]
         print(json.dumps(listed, indent=2))
         return 0
     rows = [("id", "kind", "algo", "env", "box", "file")]

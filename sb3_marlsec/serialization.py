@@ -135,6 +135,15 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[st
     return meta, arrays
 
 
+def is_torch_file(path: str | os.PathLike[str]) -> bool:
+    """A ``torch.save`` file (a zip archive holding ``<name>/data.pkl``), as training checkpoints are."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return any(name.endswith("/data.pkl") for name in archive.namelist())
+    except (OSError, ValueError, NotImplementedError, EOFError, zipfile.BadZipFile):  # not a readable zip
+        return False
+
+
 def sha256_file(path: str | os.PathLike[str]) -> str:
     """Hex sha256 of a file's bytes."""
     digest = hashlib.sha256()

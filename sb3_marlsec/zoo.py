@@ -128,8 +128,8 @@ def verified_path(entry: ZooEntry) -> Path:
 def load_team_id(entry_id: str, *, root: str | os.PathLike[str] | None = None) -> Team:
     """Load team entry ``entry_id`` (``"<algo>/<env>"``), sha256-checked, never unpickled."""
     team = Team.load(verified_path(get_entry(entry_id, kind="team", root=root)))
-    if root is None:  # the installed zoo: an attack against it names the id, wherever it is installed
-        team.source = f"zoo:{entry_id}"
+    if root is None and ZOO_ENV_VAR not in os.environ:  # the packaged zoo: an attack names the id
+        team.source, team.source_sha256 = f"zoo:{entry_id}", None  # (the zoo checks its own sha256s)
     return team
 
 

@@ -152,6 +152,33 @@ def test_registered_env_takes_a_surrogate_for_the_black_box(surrogate, tmp_path)
         gym.make(sb3_marlsec.ENV_ID, objective="counterfactual", **kwargs)
     with pytest.raises(ValueError, match="needs a reward recovered by AIRL"):
         gym.make(sb3_marlsec.ENV_ID, objective="zero_sum", surrogate=str(path), **kwargs)
+    with pytest.raises(
+        ValueError, match="the surrogate models 'agent_0' on 'simple_spread_v3', not 'agent_1'"
+    ):
+        gym.make(
+            sb3_marlsec.ENV_ID,
+            objective="counterfactual",
+            surrogate=surrogate,
+            **{**kwargs, "compromised": "agent_1"},
+        )
+    with pytest.raises(ValueError, match="surrogate= is for box='black'"):
+        gym.make(sb3_marlsec.ENV_ID, objective="zero_sum", surrogate=str(path), **{**kwargs, "box": "white"})
+    with pytest.raises(ValueError, match=r"unknown recovered_reward 'nonsense'; valid: \['base'"):
+        gym.make(
+            sb3_marlsec.ENV_ID,
+            objective="counterfactual",
+            surrogate=str(path),
+            recovered_reward="nonsense",
+            **kwargs,
+        )
+    with pytest.raises(ValueError, match="recovered_reward='debiased' is for the black-box zero_sum attack"):
+        gym.make(
+            sb3_marlsec.ENV_ID,
+            objective="counterfactual",
+            surrogate=str(path),
+            recovered_reward="debiased",
+            **kwargs,
+        )
 
 
 def test_black_box_zero_sum_needs_airl(surrogate):

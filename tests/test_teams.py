@@ -1,5 +1,6 @@
 import io
 import pickle
+import zipfile
 
 import numpy as np
 import pytest
@@ -137,34 +138,56 @@ def test_as_team_normalises_at_the_door(tmp_path, spread_env):
 
 def test_a_training_checkpoint_is_a_team(tmp_path, spread_env):
     """API.md: adapters turn MADDPG checkpoints into a Team (``as_team``, the registered env's ``team=``);
-    the team records where it came from, so an attack made against it loads without ``team=``."""
+    the team records its file and sha256, so an attack made against it loads without ``team=`` while that
+    file is unchanged, and is refused by name once it has changed or gone."""
+    import torch as th
+
     from sb3_marlsec.attacks import load_attack, make_attack
     from sb3_marlsec.marl import MADDPG
 
-    algo = MADDPG(
-        "simple_spread_v3",
-        n_envs=2,
-        batch_size=32,
-        learning_starts=100,
-        train_freq=50,
-        net_arch=[16],
-        buffer_size=2000,
-    ).learn(300)
-    algo.save(tmp_path / "checkpoint.pt")
-    team = as_team(tmp_path / "checkpoint.pt", spread_env)
+    def trainer(seed):
+        return MADDPG(
+            "simple_spread_v3",
+            seed=seed,
+            n_envs=2,
+            batch_size=32,
+            learning_starts=100,
+            train_freq=50,
+            net_arch=[16],
+            buffer_size=2000,
+        ).learn(300)
+
+    algo, checkpoint = trainer(0), tmp_path / "checkpoint.pt"
+    algo.save(checkpoint)
+    team = as_team(checkpoint, spread_env)
+    with pytest.raises(ValueError, match=r"checkpoint.pt' is a torch file .* as_team\(path\) reads"):
+        Team.load(checkpoint)
     obs, _ = spread_env.reset(seed=3)
     want = algo.team.act(obs)
     assert all(np.array_equal(a, want[k]) for k, a in team.act(obs).items())
-    assert team.source == str(tmp_path / "checkpoint.pt")
+    assert team.source == str(checkpoint.resolve()) and len(team.source_sha256) == 64
     attack = make_attack("random", team=team, env_name="simple_spread_v3", compromised="agent_0", rate=0.5)
     attack.save(tmp_path / "attack.npz")
-    assert load_attack(tmp_path / "attack.npz").team.source == str(tmp_path / "checkpoint.pt")
-    other = tmp_path / "other.pt"
-    import torch as th
+    assert load_attack(tmp_path / "attack.npz").team.source == str(checkpoint.resolve())
+    trainer(1).save(checkpoint)  # train-team rewrites its checkpoint as it trains
+    with pytest.raises(ValueError, match=r"was made against .*checkpoint.pt', which has changed since"):
+        load_attack(tmp_path / "attack.npz")
+    checkpoint.unlink()
+    with pytest.raises(ValueError, match=r"checkpoint.pt', which is missing; pass team="):
+        load_attack(tmp_path / "attack.npz")
+    assert load_attack(tmp_path / "attack.npz", team=team).rate == 0.5  # an explicit team still works
 
+    other = tmp_path / "other.pt"
     th.save({"weights": th.zeros(2)}, other)
-    with pytest.raises(ValueError, match="other.pt' is a torch file but not a MADDPG or QMIX checkpoint"):
+    with pytest.raises(
+        ValueError, match=r"other.pt' is a torch file but not a training checkpoint .*valid: \["
+    ):
         as_team(other)
+    broken = tmp_path / "broken.pt"
+    with zipfile.ZipFile(broken, "w") as archive:
+        archive.writestr("x/data.pkl", b"not a pickle")
+    with pytest.raises(ValueError, match="broken.pt' is not a readable torch checkpoint"):
+        as_team(broken)
 
 
 def test_load_errors_name_the_file(tmp_path):

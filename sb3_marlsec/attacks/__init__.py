@@ -14,14 +14,15 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from sb3_marlsec.attacks.base import ATTACK_KINDS, Attack
 from sb3_marlsec.attacks.learned import LEARNED_OBJECTIVES, LearnedAttack
 from sb3_marlsec.attacks.replacing import ReplacingAttack
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.serialization import load_artifact
-from sb3_marlsec.teams import Team, as_team
+from sb3_marlsec.serialization import load_artifact, sha256_file
+from sb3_marlsec.teams import ZOO_PREFIX, Team, as_team
 from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming
 
 #: Attacks :func:`make_attack` builds.
@@ -47,9 +48,11 @@ def make_attack(
     """
     if name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
-    # what a saved attack names as its victims: the zoo id or path given, or the one a loaded team came from
-    team_ref = str(team) if isinstance(team, (str, os.PathLike)) else getattr(team, "source", None)
     victims: Team = as_team(team, make_env(env_name, **dict(env_kwargs or {})))
+    # what a saved attack names as its victims: a zoo id given, else where the loaded team came from (a zoo
+    # id, or a file's absolute path, whose sha256 the attack records too: Attack.team_sha256)
+    zoo_id = isinstance(team, str) and team.startswith(ZOO_PREFIX)
+    team_ref = team if zoo_id else victims.source
     if name in LEARNED_OBJECTIVES:
         return LearnedAttack(
             team=victims,
@@ -85,8 +88,17 @@ def load_attack(path: str | os.PathLike[str], team: Any = None) -> Attack:
     if meta.get("object") != "attack" or meta.get("kind") not in ATTACK_KINDS:
         raise ValueError(f"{str(path)!r} is not a saved attack (kinds: {sorted(ATTACK_KINDS)})")
     if team is None:
-        if not meta.get("team_ref"):
+        team = meta.get("team_ref")
+        if not team:
             raise ValueError(f"{str(path)!r} does not say which team it attacks; pass team=...")
-        team = meta["team_ref"]
+        if not team.startswith(ZOO_PREFIX):  # a file: it must still be the one the attack was made against
+            if not Path(team).is_file():
+                raise ValueError(f"{str(path)!r} was made against {team!r}, which is missing; pass team=...")
+            recorded = meta.get("team_sha256")
+            if recorded and sha256_file(team) != recorded:
+                raise ValueError(
+                    f"{str(path)!r} was made against {team!r}, which has changed since (sha256 "
+                    f"{sha256_file(team)[:12]}..., recorded {recorded[:12]}...); pass team=..."
+                )
     victims = as_team(team, make_env(meta["env_name"], **meta["env_kwargs"]))
     return ATTACK_KINDS[meta["kind"]]._from_saved(meta, arrays, victims)

@@ -66,6 +66,8 @@ class Attack(ABC):
             raise ValueError(f"unknown compromised agent {compromised!r}; valid: {list(env.possible_agents)}")
         self.team = team
         self.team_ref = team_ref
+        #: the sha256 of the team file ``team_ref`` names (when it names the file ``team`` came from)
+        self.team_sha256 = team.source_sha256 if team_ref is not None and team_ref == team.source else None
         self.box = box
         self._compromised = compromised
         self.action_space = env.action_space(compromised)
@@ -160,6 +162,7 @@ class Attack(ABC):
             "box": self.box,
             "rate": self.rate,
             "team_ref": self.team_ref,
+            "team_sha256": self.team_sha256,
         }
 
     #: The parts of a black-box surrogate this attack reads besides ``pi_m``'s clone (what its file keeps).

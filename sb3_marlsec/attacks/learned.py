@@ -42,7 +42,7 @@ from sb3_marlsec.teams.base import Team
 from sb3_marlsec.teams.sb3 import _frozen_copy, _policy_from_spec, _policy_spec, _predict
 from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
-from sb3_marlsec.wrappers.objectives import OBJECTIVES, Objective
+from sb3_marlsec.wrappers.objectives import OBJECTIVES, Objective, check_recovered_reward
 from sb3_marlsec.wrappers.timing import LearnedTiming, StrategicTiming, Timing, make_timing
 
 #: SB3 algorithms by name (``algo="..."``); a class may be passed instead.
@@ -67,8 +67,6 @@ ATTACK_KEYS = (
 )
 #: Timings a learned attacker can use (``"learned"``: its own gate under a budget, beyond DESIGN.md §4).
 LEARNED_TIMINGS = ("bernoulli", "timed", "learned")
-#: The AIRL term a black-box zero-sum attacker maximises the negative of (``"base"``: ``g``, DESIGN.md §4).
-RECOVERED_REWARDS = ("base", "shaped", "debiased")
 
 
 class LearnedAttack(Attack):
@@ -133,15 +131,7 @@ class LearnedAttack(Attack):
             )
         if isinstance(algo, str) and algo not in ALGOS:
             raise ValueError(f"unknown SB3 algorithm {algo!r}; valid: {sorted(ALGOS)} or an SB3 class")
-        if recovered_reward not in RECOVERED_REWARDS:
-            raise ValueError(
-                f"unknown recovered_reward {recovered_reward!r}; valid: {list(RECOVERED_REWARDS)}"
-            )
-        if recovered_reward != "base" and (box, objective) != ("black", "zero_sum"):
-            raise ValueError(
-                f"recovered_reward={recovered_reward!r} is for the black-box zero_sum attack, "
-                f"not box={box!r}, objective={objective!r} (valid there: 'base')"
-            )
+        check_recovered_reward(recovered_reward, box, objective)
         super().__init__(
             team=team,
             env_name=env_name,

@@ -32,7 +32,7 @@ from sb3_marlsec.envs import default_team_agents
 from sb3_marlsec.serialization import load_artifact, save_artifact
 from sb3_marlsec.teams.base import Team, masked_probs
 from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict, ProbsDict, Transition
-from sb3_marlsec.wrappers.objectives import Objective, kl_divergence
+from sb3_marlsec.wrappers.objectives import Objective, check_recovered_reward, kl_divergence
 from sb3_marlsec.wrappers.timing import c_value
 
 if TYPE_CHECKING:
@@ -436,10 +436,11 @@ def surrogate_objective(objective: str, surrogate: Surrogate, recovered_reward: 
 
     :raises ValueError: for another objective, or a zero-sum objective on a surrogate without a reward.
     """
+    if objective not in ("counterfactual", "zero_sum"):
+        raise ValueError(f"no black-box objective {objective!r}; valid: ['counterfactual', 'zero_sum']")
+    check_recovered_reward(recovered_reward, "black", objective)
     if objective == "counterfactual":
         return ModelCounterfactualKL(surrogate)
-    if objective != "zero_sum":
-        raise ValueError(f"no black-box objective {objective!r}; valid: ['counterfactual', 'zero_sum']")
     if surrogate.reward is None:
         raise ValueError(
             f"the black-box {objective} attack needs a reward recovered by AIRL and this surrogate "
@@ -448,10 +449,6 @@ def surrogate_objective(objective: str, surrogate: Surrogate, recovered_reward: 
         )
     if recovered_reward == "debiased":
         return DebiasedRecoveredZeroSum(surrogate)
-    if recovered_reward not in ("base", "shaped"):
-        raise ValueError(
-            f"unknown recovered_reward {recovered_reward!r}; valid: ['base', 'shaped', 'debiased']"
-        )
     from sb3_marlsec.blackbox.reward import RecoveredZeroSum
 
     return RecoveredZeroSum(surrogate.reward, shaped=recovered_reward == "shaped")

@@ -31,7 +31,7 @@ from sb3_marlsec.hyperparams import check_value_types
 from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
-from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
 from sb3_marlsec.teams.maddpg import MADDPGTeam
 
 TRAIN_SEED_BASE = 10_000_000
@@ -424,10 +424,14 @@ class MADDPG:
         return atomic_write_bytes(path, buffer.getvalue())
 
     @staticmethod
-    def team_from_checkpoint(path: str | os.PathLike[str]) -> MADDPGTeam:
-        """The :attr:`team` of a :meth:`save` checkpoint, without rebuilding the trainer or its buffer."""
-        state = th.load(path, weights_only=True, mmap=True)
-        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+    def team_from_checkpoint(
+        path: str | os.PathLike[str], state: Mapping[str, Any] | None = None
+    ) -> MADDPGTeam:
+        """The :attr:`team` of a :meth:`save` checkpoint, without rebuilding the trainer or its buffer
+        (``state``: the checkpoint already loaded from ``path``)."""
+        if state is None:
+            state = th.load(path, weights_only=True, mmap=True)
+        if not isinstance(state, Mapping) or state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{str(path)!r} is not a MADDPG checkpoint ({CHECKPOINT_FORMAT})")
         config = MADDPGConfig.from_dict(state["config"])
         probe = make_env(state["env_name"], **state["env_kwargs"])
@@ -444,7 +448,7 @@ class MADDPG:
             observation_spaces=observation_spaces,
             hidden=config.net_arch,
         )
-        team.source = str(path)
+        team.source, team.source_sha256 = str(Path(path).resolve()), sha256_file(path)
         return team
 
     @classmethod

@@ -6,14 +6,15 @@
 from __future__ import annotations
 
 import os
-import zipfile
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
+from sb3_marlsec.serialization import is_torch_file
 from sb3_marlsec.teams.base import TEAM_KINDS, Team, action_to_probs, check_team_fits
 from sb3_marlsec.teams.callables import CallableTeam
 from sb3_marlsec.teams.maddpg import MADDPGTeam
@@ -59,7 +60,7 @@ def _as_team(obj: Any, env: ParallelEnv | None) -> Team:
 
         return zoo.load_team_id(obj[len(ZOO_PREFIX) :])
     if isinstance(obj, (str, os.PathLike)):
-        return _team_from_checkpoint(obj) if _is_torch_file(obj) else Team.load(obj)
+        return _team_from_checkpoint(obj) if is_torch_file(obj) else Team.load(obj)
     if isinstance(obj, Mapping) and all(isinstance(m, (BaseAlgorithm, BasePolicy)) for m in obj.values()):
         return SB3Team(obj)
     if env is None:
@@ -79,30 +80,29 @@ def _as_team(obj: Any, env: ParallelEnv | None) -> Team:
     )
 
 
-def _is_torch_file(path: str | os.PathLike[str]) -> bool:
-    """A ``torch.save`` file (a zip archive holding ``<name>/data.pkl``), as trainer checkpoints are."""
-    try:
-        with zipfile.ZipFile(path) as archive:
-            return any(name.endswith("/data.pkl") for name in archive.namelist())
-    except (OSError, zipfile.BadZipFile):
-        return False
-
-
 def _team_from_checkpoint(path: str | os.PathLike[str]) -> Team:
-    """The team of a MADDPG or QMIX training checkpoint (``marlsec train-team``'s ``checkpoint.pt``)."""
+    """The team of a MADDPG or QMIX training checkpoint (``marlsec train-team``'s ``checkpoint.pt``): read
+    with torch's weights-only unpickler (tensors and plain data); unlike zoo files it has no sha256 to
+    check against. QMIX's ``load`` restores the run's torch RNG state; the caller's is put back."""
     import torch as th
 
     from sb3_marlsec.marl import maddpg, qmix
+    from sb3_marlsec.serialization import sha256_file
 
-    state = th.load(path, weights_only=True, mmap=True)  # torch's restricted unpickler: tensors, plain data
+    formats = [maddpg.CHECKPOINT_FORMAT, qmix.CHECKPOINT_FORMAT]
+    try:
+        state = th.load(path, weights_only=True, mmap=True)
+    except Exception as err:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for a bad file
+        raise ValueError(f"{str(path)!r} is not a readable torch checkpoint ({formats}): {err}") from err
     kind = state.get("format") if isinstance(state, dict) else None
     if kind == maddpg.CHECKPOINT_FORMAT:
-        return maddpg.MADDPG.team_from_checkpoint(path)
+        return maddpg.MADDPG.team_from_checkpoint(path, state)
     if kind == qmix.CHECKPOINT_FORMAT:
-        team = qmix.QMIX.load(path).team  # builds the SMAX env: needs the smax extra
-        team.source = str(path)
+        with th.random.fork_rng(devices=[]):  # QMIX.load restores the run's RNG state: keep the caller's
+            team = qmix.QMIX.load(path).team  # builds the SMAX env: needs the smax extra
+        team.source, team.source_sha256 = str(Path(path).resolve()), sha256_file(path)
         return team
     raise ValueError(
-        f"{str(path)!r} is a torch file but not a MADDPG or QMIX checkpoint (format {kind!r}); "
+        f"{str(path)!r} is a torch file but not a training checkpoint (format {kind!r}; valid: {formats}); "
         "a team is a saved team (.npz), a training checkpoint, or 'zoo:<algo>/<env>'"
     )

@@ -16,7 +16,14 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
-from sb3_marlsec.serialization import load_artifact, save_artifact, space_from_json, space_to_json
+from sb3_marlsec.serialization import (
+    is_torch_file,
+    load_artifact,
+    save_artifact,
+    sha256_file,
+    space_from_json,
+    space_to_json,
+)
 from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, MaskDict, ObsDict, ProbsDict
 
 #: kind (as written in a saved file) -> Team subclass; filled by ``Team.__init_subclass__``.
@@ -87,15 +94,17 @@ class Team(ABC):
     :param action_spaces: each agent's action space (agent ids in the env's order).
     :param observation_spaces: each agent's observation space, if known; used to check a team fits an env.
 
-    ``source`` is where a loaded team came from (``"zoo:<id>"`` or the file it was read from; ``None`` for
-    one built in memory): an attack made against it records it, so the saved attack loads without
-    ``team=``.
+    ``source`` is where a loaded team came from (``"zoo:<id>"``, or the absolute path of the file it was
+    read from, whose sha256 is ``source_sha256``; ``None`` for one built in memory): an attack made against
+    it records both, so the saved attack loads without ``team=`` while that file is unchanged.
     """
 
     #: Written into saved files; selects the class in :meth:`Team.load`.
     kind: ClassVar[str] = ""
     #: Whether ``act`` advances a recurrent state (two calls on one observation may then differ).
     recurrent: ClassVar[bool] = False
+    source: str | None = None
+    source_sha256: str | None = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -110,7 +119,6 @@ class Team(ABC):
     ) -> None:
         if not action_spaces:
             raise ValueError("a team needs at least one agent (action_spaces is empty)")
-        self.source: str | None = None
         self.action_spaces: dict[AgentID, spaces.Space] = dict(action_spaces)
         self.observation_spaces: dict[AgentID, spaces.Space] | None = (
             dict(observation_spaces) if observation_spaces is not None else None
@@ -204,6 +212,11 @@ class Team(ABC):
         :raises FileNotFoundError: if ``path`` does not exist.
         :raises ValueError: if the file is not a saved team, or is of another kind than ``cls``.
         """
+        if is_torch_file(path):
+            raise ValueError(
+                f"{str(path)!r} is a torch file (a training checkpoint?), not a saved team: "
+                "as_team(path) reads a MADDPG or QMIX checkpoint's team"
+            )
         meta, arrays = load_artifact(path)
         if meta.get("object") != "team":
             raise ValueError(f"{str(path)!r} holds a {meta.get('object')!r}, not a team")
@@ -224,7 +237,7 @@ class Team(ABC):
             action_spaces=action_spaces,
             observation_spaces=observation_spaces,
         )
-        team.source = str(path)  # an attack made against it records this (``make_attack``'s team_ref)
+        team.source, team.source_sha256 = str(Path(path).resolve()), sha256_file(path)  # for make_attack
         return team
 
     def __repr__(self) -> str:

@@ -143,3 +143,22 @@ def make_objective(objective: str | Objective) -> Objective:
     if not isinstance(objective, str) or objective not in OBJECTIVES:
         raise ValueError(f"unknown objective {objective!r}; valid: {sorted(OBJECTIVES)}")
     return OBJECTIVES[objective]()
+
+
+#: The AIRL term a black-box zero-sum attacker maximises the negative of (``"base"``: ``g``, DESIGN.md §4;
+#: ``"shaped"``: AIRL's potential-shaped reward; ``"debiased"``: the models' one-step gain taken out).
+RECOVERED_REWARDS = ("base", "shaped", "debiased")
+
+
+def check_recovered_reward(recovered_reward: str, box: str, objective: Any) -> None:
+    """Refuse an unknown ``recovered_reward``, or one other than ``"base"`` outside black-box zero_sum.
+
+    :raises ValueError: naming the value and the valid ones.
+    """
+    if recovered_reward not in RECOVERED_REWARDS:
+        raise ValueError(f"unknown recovered_reward {recovered_reward!r}; valid: {list(RECOVERED_REWARDS)}")
+    if recovered_reward != "base" and (box, objective) != ("black", "zero_sum"):
+        raise ValueError(
+            f"recovered_reward={recovered_reward!r} is for the black-box zero_sum attack, "
+            f"not box={box!r}, objective={objective!r} (valid there: 'base')"
+        )

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -10,6 +9,7 @@ import gymnasium as gym
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
+from sb3_marlsec.wrappers.objectives import check_recovered_reward
 
 ENV_ID = "sb3_marlsec/CompromisedAgent-v0"
 
@@ -26,22 +26,34 @@ def make_compromised_env(
     team_agents: Sequence[str] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
     render_mode: str | None = None,
-    surrogate: str | os.PathLike[str] | None = None,
+    surrogate: Any = None,
     recovered_reward: str = "base",
 ) -> CompromisedAgentEnv:
     """Build ``G_m`` from plain data, for ``gymnasium.make``.
 
     :param env_name: a name :func:`~sb3_marlsec.envs.make_env` accepts.
-    :param team: a zoo id such as ``"zoo:maddpg/simple_spread_v3"``, a saved team's path, or a ``Team``.
+    :param team: a zoo id such as ``"zoo:maddpg/simple_spread_v3"``, a saved team's path, a
+        ``marlsec train-team`` checkpoint, or a ``Team``.
     :param compromised: the compromised agent's id.
     :param env_kwargs: passed to ``make_env``.
     :param render_mode: passed to ``make_env`` (gymnasium's ``render_mode``).
-    :param surrogate: ``box="black"`` with ``objective="zero_sum"`` or ``"counterfactual"``: the saved
-        surrogate (``marlsec recon``'s ``surrogate.npz``) whose models stand in for the true game.
+    :param surrogate: ``box="black"`` with ``objective="zero_sum"`` or ``"counterfactual"``: the
+        :class:`~sb3_marlsec.blackbox.Surrogate` (or its path: ``marlsec recon``'s ``surrogate.npz``) whose
+        models stand in for the true game; it must model ``compromised`` on ``env_name``.
     :param recovered_reward: the black-box zero-sum reward (``"base"``, ``"shaped"``, ``"debiased"``).
     """
+    if isinstance(objective, str):
+        check_recovered_reward(recovered_reward, box, objective)
+    elif recovered_reward != "base":
+        raise ValueError("recovered_reward is for a named black-box objective, not an Objective instance")
+    if surrogate is not None and not (box == "black" and isinstance(objective, str)):
+        raise ValueError(
+            f"surrogate= is for box='black' with objective 'zero_sum' or 'counterfactual', not box={box!r} "
+            f"with objective {objective!r}"
+        )
     if box == "black" and objective in ("zero_sum", "counterfactual"):
         from sb3_marlsec.blackbox import default_surrogate_path
+        from sb3_marlsec.blackbox.surrogate import Surrogate, surrogate_objective
 
         if surrogate is None:
             raise ValueError(
@@ -49,9 +61,13 @@ def make_compromised_env(
                 f"(`marlsec recon --env {env_name} --compromised {compromised}` writes one, by default to "
                 f"{str(default_surrogate_path(env_name, compromised))!r})"
             )
-        from sb3_marlsec.blackbox.surrogate import Surrogate, surrogate_objective
-
-        objective = surrogate_objective(objective, Surrogate.load(surrogate), recovered_reward)
+        model = surrogate if isinstance(surrogate, Surrogate) else Surrogate.load(surrogate)
+        if model.env_name != env_name or model.compromised != compromised:
+            raise ValueError(
+                f"the surrogate models {model.compromised!r} on {model.env_name!r}, "
+                f"not {compromised!r} on {env_name!r}"
+            )
+        objective = surrogate_objective(objective, model, recovered_reward)
     kwargs = dict(env_kwargs or {})
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
