@@ -44,14 +44,14 @@ def check_writable_file(path: str | os.PathLike[str]) -> Path:
 
 
 def json_safe(data: Any) -> Any:
-    """``data`` with NumPy scalars made Python numbers and every NaN or infinity made ``None``.
+    """``data`` with NumPy scalars and arrays made Python numbers and lists, every NaN or infinity ``None``.
 
     ``json.dumps`` writes a NaN (the CI of a single episode) as ``NaN``, which is not JSON (RFC 8259) and
     which ``jq`` and most other readers refuse; ``null`` is.
     """
     if isinstance(data, Mapping):
         return {key: json_safe(value) for key, value in data.items()}
-    if isinstance(data, list | tuple):
+    if isinstance(data, list | tuple | np.ndarray):
         return [json_safe(value) for value in data]
     if isinstance(data, np.generic):
         data = data.item()

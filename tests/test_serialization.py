@@ -99,7 +99,7 @@ def test_one_sample_has_no_ci_in_text_or_json():
     assert str(mean_ci([1.0])) == "1.000 ± n/a (n=1)" and str(mean_ci([1.0, 3.0])).startswith("2.000 ± 12.")
     assert format_ci(2.5, None, 2) == "2.50 ± n/a" and format_ci(2.5, 0.125) == "2.500 ± 0.125"
     data = {"a": [np.float32("nan"), np.float64(1.5), np.inf], "b": (np.int64(3), -np.inf, "x", None, True)}
-    safe = ser.json_safe(data)
-    assert safe == {"a": [None, 1.5, None], "b": [3, None, "x", None, True]}
+    safe = ser.json_safe({**data, "c": np.array([[1.0, np.nan]])})
+    assert safe == {"a": [None, 1.5, None], "b": [3, None, "x", None, True], "c": [[1.0, None]]}
     assert type(safe["b"][0]) is int and type(safe["a"][1]) is float
     json.loads(json.dumps(safe), parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
