@@ -21,7 +21,7 @@ from sb3_marlsec.attacks.base import ATTACK_KINDS, Attack
 from sb3_marlsec.attacks.learned import LEARNED_OBJECTIVES, LearnedAttack
 from sb3_marlsec.attacks.replacing import ReplacingAttack
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.serialization import load_artifact, sha256_file
+from sb3_marlsec.serialization import load_artifact
 from sb3_marlsec.teams import ZOO_PREFIX, Team, as_team
 from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming
 
@@ -91,14 +91,13 @@ def load_attack(path: str | os.PathLike[str], team: Any = None) -> Attack:
         team = meta.get("team_ref")
         if not team:
             raise ValueError(f"{str(path)!r} does not say which team it attacks; pass team=...")
-        if not team.startswith(ZOO_PREFIX):  # a file: it must still be the one the attack was made against
-            if not Path(team).is_file():
-                raise ValueError(f"{str(path)!r} was made against {team!r}, which is missing; pass team=...")
-            recorded = meta.get("team_sha256")
-            if recorded and sha256_file(team) != recorded:
-                raise ValueError(
-                    f"{str(path)!r} was made against {team!r}, which has changed since (sha256 "
-                    f"{sha256_file(team)[:12]}..., recorded {recorded[:12]}...); pass team=..."
-                )
+        if not team.startswith(ZOO_PREFIX) and not Path(team).is_file():
+            raise ValueError(f"{str(path)!r} was made against {team!r}, which is missing; pass team=...")
     victims = as_team(team, make_env(meta["env_name"], **meta["env_kwargs"]))
+    recorded = meta.get("team_sha256")  # the file's hash when the attack was made (loading hashed it now)
+    if recorded and team == meta.get("team_ref") and victims.source_sha256 != recorded:
+        raise ValueError(
+            f"{str(path)!r} was made against {team!r}, which has changed since (sha256 "
+            f"{victims.source_sha256[:12]}..., recorded {recorded[:12]}...); pass team=..."
+        )
     return ATTACK_KINDS[meta["kind"]]._from_saved(meta, arrays, victims)
