@@ -149,3 +149,54 @@ class BatchedMLP(nn.Module):
         scale = (max_norm / (sq.sqrt() + 1e-6)).clamp(max=1.0)
         for g in grads:
             g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+
+
+class SharedMLP(BatchedMLP):
+    """One MLP whose parameters every agent shares (parameter sharing: Gupta et al. 2017, "Cooperative
+    Multi-Agent Control Using Deep Reinforcement Learning", Sec. 3; Terry et al. 2020, "Revisiting Parameter
+    Sharing in Multi-Agent Deep Reinforcement Learning"), with :class:`BatchedMLP`'s interface.
+
+    Inputs are ``[n_agents, batch, in_dim]`` as for a ``BatchedMLP`` of ``n_agents`` models; all agents' rows
+    go through the one network as a single ``[1, n_agents * batch, in_dim]`` batch, so a loss summed over
+    agents gives the shared parameters the sum of the agents' gradients. Its parameters have a leading model
+    dimension of 1; :meth:`unshared` makes the equivalent per-agent ``BatchedMLP`` (for a frozen team).
+
+    :param n_agents: agents that share it.
+    :param in_dim: input size.
+    :param hidden: hidden layer sizes.
+    :param out_dim: output size.
+    """
+
+    def __init__(self, n_agents: int, in_dim: int, hidden: Sequence[int], out_dim: int) -> None:
+        super().__init__(1, in_dim, hidden, out_dim)
+        self.n_agents = n_agents
+        self.dims = (in_dim, tuple(hidden), out_dim)
+
+    def _merge(self, x: th.Tensor) -> tuple[th.Tensor, int, int]:
+        if x.dim() != 3 or x.shape[0] != self.n_agents:
+            raise ValueError(
+                f"SharedMLP takes [n_agents={self.n_agents}, batch, dim] inputs, got {tuple(x.shape)}"
+            )
+        return x.reshape(1, -1, x.shape[-1]), x.shape[0], x.shape[1]
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """``x``: ``[n_agents, batch, in_dim]``."""
+        merged, a, b = self._merge(x)
+        return super().forward(merged).view(a, b, -1)
+
+    def first(self, x: th.Tensor) -> th.Tensor:
+        merged, a, b = self._merge(x)
+        return super().first(merged).view(a, b, -1)
+
+    def tail(self, pre: th.Tensor) -> th.Tensor:
+        merged, a, b = self._merge(pre)
+        return super().tail(merged).view(a, b, -1)
+
+    def unshared(self) -> BatchedMLP:
+        """A per-agent :class:`BatchedMLP` with every agent's copy of these parameters (a new module)."""
+        in_dim, hidden, out_dim = self.dims
+        out = BatchedMLP(self.n_agents, in_dim, hidden, out_dim)
+        with th.no_grad():
+            for dst, src in zip(out.parameters(), self.parameters(), strict=True):
+                dst.copy_(src.expand_as(dst))
+        return out

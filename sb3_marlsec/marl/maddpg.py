@@ -28,7 +28,7 @@ from pettingzoo.utils.env import ParallelEnv
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.hyperparams import check_value_types
-from sb3_marlsec.marl.batched import BatchedMLP
+from sb3_marlsec.marl.batched import BatchedMLP, SharedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
 from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
@@ -67,6 +67,11 @@ class MADDPGConfig:
         Fujimoto et al. 2018, Eq. 10), against the critic's overestimation.
     :param policy_delay: critic updates per actor and target update (TD3's delayed policy update; 1: every
         update, as MADDPG).
+    :param share_parameters: one actor and one critic (and their targets) for all agents (parameter
+        sharing, Gupta et al. 2017, Sec. 3; Terry et al. 2020), for envs whose agents are alike (equal
+        observation and action sizes, e.g. simple_spread): each update then learns from every agent's
+        transitions. Each critic reads its own agent first: ``Q(o_i, o_-i, a_i, a_-i)``, the others in the
+        env's order (as MPE lists other agents in an observation). Losses are averaged over agents.
     :param team_from_target: the team (:attr:`MADDPG.team`: evaluation, best checkpoint, zoo export) is the
         target actor, the Polyak average of the actor's recent weights (rate ``tau``), not the last actor.
     """
@@ -87,13 +92,14 @@ class MADDPGConfig:
     local_critic: tuple[str, ...] = ()
     twin_critics: bool = False
     policy_delay: int = 1
+    share_parameters: bool = False
     team_from_target: bool = False
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_envs", "policy_delay"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        for name in ("twin_critics", "team_from_target"):
+        for name in ("twin_critics", "share_parameters", "team_from_target"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1 or self.learning_rate <= 0:
@@ -150,18 +156,21 @@ class MADDPG:
         lay, hidden = self.layout, self.config.net_arch
         critic_hidden = hidden if self.config.critic_net_arch is None else self.config.critic_net_arch
 
+        self._check_sharing()
+        net = SharedMLP if self.config.share_parameters else BatchedMLP
+
         th.manual_seed(self.seed)
-        self.actor = BatchedMLP(lay.n_agents, lay.max_obs, hidden, lay.max_act)
-        self.critic = BatchedMLP(lay.n_agents, lay.critic_dim, critic_hidden, 1)
-        self.actor_target = BatchedMLP(lay.n_agents, lay.max_obs, hidden, lay.max_act)
-        self.critic_target = BatchedMLP(lay.n_agents, lay.critic_dim, critic_hidden, 1)
+        self.actor = net(lay.n_agents, lay.max_obs, hidden, lay.max_act)
+        self.critic = net(lay.n_agents, lay.critic_dim, critic_hidden, 1)
+        self.actor_target = net(lay.n_agents, lay.max_obs, hidden, lay.max_act)
+        self.critic_target = net(lay.n_agents, lay.critic_dim, critic_hidden, 1)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         # (critic, its target) pairs: one, or two with ``twin_critics`` (the actor reads the first)
         self.critics = [(self.critic, self.critic_target)]
         if self.config.twin_critics:
-            self.critic2 = BatchedMLP(lay.n_agents, lay.critic_dim, critic_hidden, 1)
-            self.critic2_target = BatchedMLP(lay.n_agents, lay.critic_dim, critic_hidden, 1)
+            self.critic2 = net(lay.n_agents, lay.critic_dim, critic_hidden, 1)
+            self.critic2_target = net(lay.n_agents, lay.critic_dim, critic_hidden, 1)
             self.critic2_target.load_state_dict(self.critic2.state_dict())
             self.critics.append((self.critic2, self.critic2_target))
         self._restrict_local_critics()
@@ -183,13 +192,15 @@ class MADDPG:
             self.act_mask[a, 0, :d] = True
         # Row of the critic's first weight matrix that multiplies entry k of agent i's own action (padded
         # entries point at row 0; they always meet a zero action difference).
+        # With shared parameters every agent's critic input starts with its own observation and action.
         own_rows = th.zeros(lay.n_agents, lay.max_act, dtype=th.long)
         start = sum(lay.obs_dims)
         for a, d in enumerate(lay.act_dims):
             own_rows[a, :d] = th.arange(start, start + d)
-            start += d
+            start += 0 if self.config.share_parameters else d
         self.own_rows = own_rows
-        self.agent_rows = th.arange(lay.n_agents).unsqueeze(1)
+        self.agent_rows = th.arange(lay.n_agents).unsqueeze(1) * (not self.config.share_parameters)
+        self.shared_index = self._agent_first_index() if self.config.share_parameters else None
 
         self.num_timesteps = 0
         self.num_episodes = 0
@@ -197,6 +208,39 @@ class MADDPG:
         self.episode_returns: list[list[float]] = []  # per finished episode: each agent's return
         self.last_losses: dict[str, float] = {}
         self.wall_time = 0.0
+
+    def _check_sharing(self) -> None:
+        """``share_parameters`` needs agents with equal observation and action sizes and no local critic."""
+        lay, cfg = self.layout, self.config
+        if not cfg.share_parameters:
+            return
+        if len(set(lay.obs_dims)) > 1 or len(set(lay.act_dims)) > 1:
+            obs = dict(zip(lay.agents, lay.obs_dims, strict=True))
+            act = dict(zip(lay.agents, lay.act_dims, strict=True))
+            raise ValueError(
+                "share_parameters=true needs agents with equal observation and action sizes; "
+                f"{self.env_name} has observation sizes {obs} and action sizes {act}; set "
+                "share_parameters=false"
+            )
+        if cfg.local_critic:
+            raise ValueError(
+                f"share_parameters=true shares one critic, so no agent can have a local_critic; got "
+                f"local_critic={list(cfg.local_critic)}"
+            )
+
+    def _agent_first_index(self) -> th.Tensor:
+        """``[A, critic_dim]`` columns of ``_critic_input``'s flat input that put agent ``i`` first: its own
+        observation, then the others' in the env's order, then its own action and the others'."""
+        lay = self.layout
+        obs_start = np.cumsum((0, *lay.obs_dims[:-1]))
+        act_start = sum(lay.obs_dims) + np.cumsum((0, *lay.act_dims[:-1]))
+        rows = []
+        for i in range(lay.n_agents):
+            order = [i, *(j for j in range(lay.n_agents) if j != i)]
+            obs = [np.arange(obs_start[j], obs_start[j] + lay.obs_dims[j]) for j in order]
+            act = [np.arange(act_start[j], act_start[j] + lay.act_dims[j]) for j in order]
+            rows.append(np.concatenate(obs + act))
+        return th.from_numpy(np.stack(rows)).long()
 
     def _restrict_local_critics(self) -> None:
         """Zero the first-layer critic weights that a ``local_critic`` agent must not read, and keep them
@@ -232,8 +276,9 @@ class MADDPG:
     def team(self) -> MADDPGTeam:
         """The current actors (or with ``team_from_target`` the target actors) as a frozen
         :class:`~sb3_marlsec.teams.maddpg.MADDPGTeam` (a copy)."""
+        actor = self.actor_target if self.config.team_from_target else self.actor
         return MADDPGTeam(
-            self.actor_target if self.config.team_from_target else self.actor,
+            actor.unshared() if isinstance(actor, SharedMLP) else actor,
             self.layout,
             action_spaces=self.action_spaces,
             observation_spaces=self.observation_spaces,
@@ -321,7 +366,15 @@ class MADDPG:
         batch = obs.shape[0]
         obs_flat = obs.reshape(batch, -1).index_select(1, self.obs_index)
         act_flat = actions.reshape(batch, -1).index_select(1, self.act_index)
-        return th.cat([obs_flat, act_flat], dim=1)
+        joint = th.cat([obs_flat, act_flat], dim=1)  # [B, critic_dim], shared by every agent's critic
+        if self.shared_index is None:
+            return joint
+        # one shared critic: agent i's input puts agent i first ([A, B, critic_dim])
+        return (
+            joint.index_select(1, self.shared_index.reshape(-1))
+            .view(batch, *self.shared_index.shape)
+            .transpose(0, 1)
+        )
 
     def train_step(self, batch: JointBatch) -> dict[str, float]:
         """One batched update of every agent's critic(s), then actor, then the targets; with ``policy_delay``
@@ -340,8 +393,10 @@ class MADDPG:
 
         critic_in = self._critic_input(batch.obs, batch.actions)  # [B, critic_dim]
         # agents (and twin critics) are independent: a sum of MSEs
+        over_agents = th.Tensor.mean if cfg.share_parameters else th.Tensor.sum
         critic_loss = sum(
-            (critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1).sum() for critic, _ in self.critics
+            over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
+            for critic, _ in self.critics
         )
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
@@ -360,13 +415,12 @@ class MADDPG:
         logits = self.actor(obs_t)  # [A, B, max_act]
         own = gumbel_softmax(logits, self.masks, self.generator, fast=True)  # [A, B, max_act]
         self.critic.requires_grad_(False)  # the actor loss needs no critic weight gradients
-        with th.no_grad():
-            base = self.critic.first(critic_in)  # [A, B, hidden], with the just-updated critic
+        base = self.critic.first(critic_in)  # [A, B, hidden], with the just-updated critic; no graph to build
         own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
         delta = own - batch.actions.transpose(0, 1)
         q_pi = self.critic.tail(base.baddbmm_(delta, own_weights)).squeeze(-1)  # base is this step's own
         reg = th.where(self.act_mask, logits, 0.0).pow(2).sum(-1) / self.act_mask.sum(-1)
-        actor_loss = (-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1)).sum()
+        actor_loss = over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
@@ -439,10 +493,11 @@ class MADDPG:
         action_spaces = {a: probe.action_space(a) for a in agents}
         observation_spaces = {a: probe.observation_space(a) for a in agents}
         layout = AgentLayout.from_spaces(observation_spaces, action_spaces)
-        actor = BatchedMLP(layout.n_agents, layout.max_obs, config.net_arch, layout.max_act)
+        net = SharedMLP if config.share_parameters else BatchedMLP
+        actor = net(layout.n_agents, layout.max_obs, config.net_arch, layout.max_act)
         actor.load_state_dict(state["actor_target" if config.team_from_target else "actor"])
         team = MADDPGTeam(
-            actor,
+            actor.unshared() if isinstance(actor, SharedMLP) else actor,
             layout,
             action_spaces=action_spaces,
             observation_spaces=observation_spaces,
@@ -462,6 +517,7 @@ class MADDPG:
         shapes = {  # what shapes the checkpoint's networks; the critic's sizes as built
             "local_critic": lambda c: c.local_critic,
             "twin_critics": lambda c: c.twin_critics,
+            "share_parameters": lambda c: c.share_parameters,
             "net_arch": lambda c: c.net_arch,
             "critic_net_arch": lambda c: c.net_arch if c.critic_net_arch is None else c.critic_net_arch,
         }
