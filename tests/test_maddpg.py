@@ -495,63 +495,70 @@ def test_both_trainers_import_from_marl():
         from sb3_marlsec.marl import DDPG  # noqa: F401
 
 
-def test_shared_parameters_one_network_reading_its_own_agent_first(tmp_path):
-    """``share_parameters`` (Gupta et al. 2017; Terry et al. 2020): one actor and one critic for the alike
-    agents of simple_spread; agent i's critic input is ``(o_i, o_-i, a_i, a_-i)``; the update is the
-    textbook one averaged over agents; teams, checkpoints and resumes work as without sharing."""
-    algo = tiny(share_parameters=True, batch_size=64).learn(300)
+@pytest.mark.parametrize("env_name", ["simple_spread_v3", "simple_adversary_v3"])
+def test_shared_parameters_one_network_per_kind_reading_its_own_agent_first(tmp_path, env_name):
+    """``share_parameters`` (Gupta et al. 2017; Terry et al. 2020): one actor and one critic per kind of
+    agent (simple_spread: one for all three; simple_adversary: the adversary's and the two cooperating
+    agents'); agent i's critic input is ``(o_i, o_-i, a_i, a_-i)``; the update is the textbook one averaged
+    over a kind's agents; teams, checkpoints and resumes work as without sharing."""
+    algo = tiny(env_name, share_parameters=True, batch_size=64).learn(300)
     lay, cfg, n = algo.layout, algo.config, algo.layout.n_agents
-    assert algo.num_updates > 0
+    groups = [0, 0, 0] if env_name == "simple_spread_v3" else [0, 1, 1]
+    assert algo.model_of == groups and algo.num_updates > 0
     for net in (algo.actor, algo.critic, algo.actor_target, algo.critic_target):
-        assert all(p.shape[0] == 1 for p in net.parameters())
+        assert all(p.shape[0] == max(groups) + 1 for p in net.parameters())
     batch = algo.buffer.sample(64, np.random.default_rng(1))
-    flat = tiny()._critic_input(batch.obs, batch.actions)  # the unshared input (o_1..o_N, a_1..a_N)
+    flat = tiny(env_name)._critic_input(batch.obs, batch.actions)  # unshared: (o_1..o_N, a_1..a_N)
     shared = algo._critic_input(batch.obs, batch.actions)
     assert shared.shape == (n, 64, lay.critic_dim)
     for i in range(n):
         order = [i, *(j for j in range(n) if j != i)]
-        want = th.cat([batch.obs[:, j] for j in order] + [batch.actions[:, j] for j in order], dim=1)
+        obs = [batch.obs[:, j, : lay.obs_dims[j]] for j in order]
+        want = th.cat(obs + [batch.actions[:, j] for j in order], dim=1)
         assert th.equal(shared[i], want)
         assert th.equal(shared[i].sort(dim=1).values, flat.sort(dim=1).values)  # a permutation of it
 
-    # the actor gradient: the mean over agents of each agent's textbook actor loss, clipped as one network
+    # the actor gradient: each kind's mean of its agents' textbook actor losses, clipped per kind
     if algo.num_updates % cfg.policy_delay:
         algo.train_step(batch)
-    actor_before = [p.detach()[0].clone() for p in (*algo.actor.weights, *algo.actor.biases)]
+    actor_before = [p.detach().clone() for p in (*algo.actor.weights, *algo.actor.biases)]
     gen = th.Generator()
     gen.set_state(algo.generator.get_state())
     th.rand((n, 64, lay.max_act), generator=gen)  # train_step's target-action noise comes first
     noise = th.rand((n, 64, lay.max_act), generator=gen).clamp(1e-10, 1.0 - 1e-7)
     algo.train_step(batch)
-    critic = _mlp_of(
-        [w[0].detach() for w in algo.critic.weights], [b[0].detach() for b in algo.critic.biases]
-    )
     k = len(algo.actor.weights)
-    leaves = [p.clone().requires_grad_(True) for p in actor_before]
-    loss = 0.0
-    for i in range(n):
-        logits = _mlp_of(leaves[:k], leaves[k:])(batch.obs[:, i])
-        own = th.softmax(logits - th.log(-th.log(noise[i])), dim=-1)
-        joint = batch.actions.clone()
-        joint[:, i] = own
-        q = critic(tiny()._critic_input(batch.obs, joint)[:, algo.shared_index[i]]).squeeze(-1)
-        loss = loss + (-q.mean() + cfg.actor_reg * logits.pow(2).mean()) / n
-    want = _clipped(th.autograd.grad(loss, leaves), cfg.max_grad_norm)
-    got = [p.grad[0] for p in (*algo.actor.weights, *algo.actor.biases)]
-    for g, w in zip(got, want, strict=True):
-        np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-6)
+    for g in sorted(set(groups)):
+        members = [i for i in range(n) if groups[i] == g]
+        critic = _mlp_of(
+            [w[g].detach() for w in algo.critic.weights], [b[g].detach() for b in algo.critic.biases]
+        )
+        leaves = [p[g].clone().requires_grad_(True) for p in actor_before]
+        loss = 0.0
+        for i in members:
+            logits = _mlp_of(leaves[:k], leaves[k:])(batch.obs[:, i])
+            own = th.softmax(logits - th.log(-th.log(noise[i])), dim=-1)
+            joint = batch.actions.clone()
+            joint[:, i] = own
+            critic_in = tiny(env_name)._critic_input(batch.obs, joint)[:, algo.shared_index[i]]
+            q = critic(critic_in).squeeze(-1)
+            loss = loss + (-q.mean() + cfg.actor_reg * logits.pow(2).mean()) / len(members)
+        want = _clipped(th.autograd.grad(loss, leaves), cfg.max_grad_norm)
+        got = [p.grad[g] for p in (*algo.actor.weights, *algo.actor.biases)]
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
 
-    team = algo.team  # a per-agent team: every agent plays the one shared actor
+    team = algo.team  # a per-agent team: each agent plays its kind's actor
     assert isinstance(team.actor, BatchedMLP) and team.actor.weights[0].shape[0] == n
     obs = th.randn(n, 5, lay.max_obs)
     with th.no_grad():
-        np.testing.assert_allclose(team.actor(obs), algo.actor(obs), rtol=1e-6, atol=1e-6)
+        assert th.equal(team.actor(obs), algo.actor(obs))
     algo.save(tmp_path / "ckpt.pt")
     from_ckpt = MADDPG.team_from_checkpoint(tmp_path / "ckpt.pt")
     for key, value in team.parameters().items():
         np.testing.assert_array_equal(value, from_ckpt.parameters()[key])
-    straight = tiny(seed=2, share_parameters=True).learn(600)
-    tiny(seed=2, share_parameters=True).learn(300).save(tmp_path / "half.pt")
+    straight = tiny(env_name, seed=2, share_parameters=True).learn(600)
+    tiny(env_name, seed=2, share_parameters=True).learn(300).save(tmp_path / "half.pt")
     resumed = MADDPG.load(tmp_path / "half.pt").learn(600)
     np.testing.assert_array_equal(straight.episode_returns, resumed.episode_returns)
     pairs = zip(straight.critic.parameters(), resumed.critic.parameters(), strict=True)
@@ -560,12 +567,36 @@ def test_shared_parameters_one_network_reading_its_own_agent_first(tmp_path):
         MADDPG.load(tmp_path / "ckpt.pt", share_parameters=False)
 
 
-def test_shared_parameters_refuse_unlike_agents_and_local_critics():
+def test_shared_parameters_kinds_and_refusals(monkeypatch):
+    from sb3_marlsec.marl.maddpg import agent_kind, kind_groups
+
+    assert [agent_kind(a) for a in ("adversary_0", "leadadversary_0", "agent_12", "eve", "a_b")] == [
+        "adversary",
+        "leadadversary",
+        "agent",
+        "eve",
+        "a_b",
+    ]
+    assert kind_groups(["leadadversary_0", "adversary_0", "adversary_1", "agent_0", "agent_1"]) == [
+        0,
+        1,
+        1,
+        2,
+        2,
+    ]
+    for env_name in ENV_NAMES:  # every MPE scenario's agents of a kind are alike
+        if env_name.startswith("simple"):
+            assert MADDPG(env_name, share_parameters=True, n_envs=1).model_of == kind_groups(
+                make_env(env_name).possible_agents
+            )
+    unlike = AgentLayout(("agent_0", "agent_1"), (4, 6), (5, 5))
+    monkeypatch.setattr(AgentLayout, "from_spaces", classmethod(lambda cls, o, a: unlike))
     with pytest.raises(
-        ValueError, match=r"equal observation and action sizes; simple_adversary_v3 has .*'adversary_0': 8"
+        ValueError, match=r"among the 'agent' agents of simple_v3, but their .* differ: .*'agent_1': \(6, 5\)"
     ):
-        MADDPG("simple_adversary_v3", share_parameters=True)
-    with pytest.raises(ValueError, match=r"no agent can have a local_critic; got local_critic=\['agent_0'\]"):
+        MADDPG("simple_v3", share_parameters=True)
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match=r"which a local_critic cannot; got local_critic=\['agent_0'\]"):
         MADDPG("simple_spread_v3", share_parameters=True, local_critic=["agent_0"])
     with pytest.raises(ValueError, match="'share_parameters' must be true or false"):
         MADDPG("simple_spread_v3", share_parameters=1)

@@ -151,52 +151,57 @@ class BatchedMLP(nn.Module):
             g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
 
 
-class SharedMLP(BatchedMLP):
-    """One MLP whose parameters every agent shares (parameter sharing: Gupta et al. 2017, "Cooperative
-    Multi-Agent Control Using Deep Reinforcement Learning", Sec. 3; Terry et al. 2020, "Revisiting Parameter
-    Sharing in Multi-Agent Deep Reinforcement Learning"), with :class:`BatchedMLP`'s interface.
+class GroupedMLP(BatchedMLP):
+    """MLPs shared within groups of agents (parameter sharing: Gupta et al. 2017, "Cooperative Multi-Agent
+    Control Using Deep Reinforcement Learning", Sec. 3; Terry et al. 2020, "Revisiting Parameter Sharing in
+    Multi-Agent Deep Reinforcement Learning"), with :class:`BatchedMLP`'s interface over agents.
 
-    Inputs are ``[n_agents, batch, in_dim]`` as for a ``BatchedMLP`` of ``n_agents`` models; all agents' rows
-    go through the one network as a single ``[1, n_agents * batch, in_dim]`` batch, so a loss summed over
-    agents gives the shared parameters the sum of the agents' gradients. Its parameters have a leading model
-    dimension of 1; :meth:`unshared` makes the equivalent per-agent ``BatchedMLP`` (for a frozen team).
+    It holds one model per group (``[n_groups, in, out]`` parameters) and evaluates agent ``i`` with its
+    group's, ``model_of[i]``: the forward pass gathers every agent's parameters (``index_select``, whose
+    backward sums the agents' gradients into their group's), so inputs and outputs are ``[n_agents, batch,
+    dim]`` exactly as for a per-agent ``BatchedMLP``. :meth:`unshared` makes that per-agent ``BatchedMLP``
+    (for a frozen team).
 
-    :param n_agents: agents that share it.
+    :param model_of: each agent's group index (``0..n_groups - 1``, every group used).
     :param in_dim: input size.
     :param hidden: hidden layer sizes.
     :param out_dim: output size.
     """
 
-    def __init__(self, n_agents: int, in_dim: int, hidden: Sequence[int], out_dim: int) -> None:
-        super().__init__(1, in_dim, hidden, out_dim)
-        self.n_agents = n_agents
+    def __init__(self, model_of: Sequence[int], in_dim: int, hidden: Sequence[int], out_dim: int) -> None:
+        n_groups = max(model_of) + 1
+        if sorted(set(model_of)) != list(range(n_groups)):
+            raise ValueError(f"model_of must use every group 0..{n_groups - 1}, got {list(model_of)}")
+        super().__init__(n_groups, in_dim, hidden, out_dim)
+        self.model_of = th.tensor(list(model_of), dtype=th.long)
+        self.n_agents = len(model_of)
         self.dims = (in_dim, tuple(hidden), out_dim)
 
-    def _merge(self, x: th.Tensor) -> tuple[th.Tensor, int, int]:
-        if x.dim() != 3 or x.shape[0] != self.n_agents:
-            raise ValueError(
-                f"SharedMLP takes [n_agents={self.n_agents}, batch, dim] inputs, got {tuple(x.shape)}"
-            )
-        return x.reshape(1, -1, x.shape[-1]), x.shape[0], x.shape[1]
+    def _agent_layers(self, layers: tuple[tuple[nn.Parameter, nn.Parameter], ...]) -> tuple[Any, ...]:
+        return tuple((w.index_select(0, self.model_of), b.index_select(0, self.model_of)) for w, b in layers)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        """``x``: ``[n_agents, batch, in_dim]``."""
-        merged, a, b = self._merge(x)
-        return super().forward(merged).view(a, b, -1)
+        """``x``: ``[n_agents, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all agents)."""
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
+        return self._run(x, self._agent_layers(self._layers), input_relu=False)
 
     def first(self, x: th.Tensor) -> th.Tensor:
-        merged, a, b = self._merge(x)
-        return super().first(merged).view(a, b, -1)
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
+        ((weight, bias),) = self._agent_layers(self._layers[:1])
+        return th.baddbmm(bias, x, weight)
 
     def tail(self, pre: th.Tensor) -> th.Tensor:
-        merged, a, b = self._merge(pre)
-        return super().tail(merged).view(a, b, -1)
+        if len(self._layers) == 1:
+            return pre
+        return self._run(pre, self._agent_layers(self._layers[1:]), input_relu=True)
 
     def unshared(self) -> BatchedMLP:
-        """A per-agent :class:`BatchedMLP` with every agent's copy of these parameters (a new module)."""
+        """A per-agent :class:`BatchedMLP`: each agent a copy of its group's parameters (a new module)."""
         in_dim, hidden, out_dim = self.dims
         out = BatchedMLP(self.n_agents, in_dim, hidden, out_dim)
         with th.no_grad():
             for dst, src in zip(out.parameters(), self.parameters(), strict=True):
-                dst.copy_(src.expand_as(dst))
+                dst.copy_(src.index_select(0, self.model_of))
         return out

@@ -28,7 +28,7 @@ from pettingzoo.utils.env import ParallelEnv
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.hyperparams import check_value_types
-from sb3_marlsec.marl.batched import BatchedMLP, SharedMLP
+from sb3_marlsec.marl.batched import BatchedMLP, GroupedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
 from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
@@ -38,6 +38,19 @@ TRAIN_SEED_BASE = 10_000_000
 VALIDATION_SEED = 1_000_000_000
 TEST_SEED = 2_000_000_000
 CHECKPOINT_FORMAT = "sb3_marlsec.maddpg.checkpoint/1"
+
+
+def agent_kind(agent: str) -> str:
+    """An agent's kind: its name without a trailing ``_<n>`` (``adversary_0`` -> ``adversary``)."""
+    stem, _, index = agent.rpartition("_")
+    return stem if stem and index.isdigit() else agent
+
+
+def kind_groups(agents: tuple[str, ...] | list[str]) -> list[int]:
+    """Each agent's group for ``share_parameters``: kinds numbered in order of first appearance."""
+    kinds = [agent_kind(a) for a in agents]
+    order = list(dict.fromkeys(kinds))
+    return [order.index(k) for k in kinds]
 
 
 @dataclass(frozen=True)
@@ -67,11 +80,12 @@ class MADDPGConfig:
         Fujimoto et al. 2018, Eq. 10), against the critic's overestimation.
     :param policy_delay: critic updates per actor and target update (TD3's delayed policy update; 1: every
         update, as MADDPG).
-    :param share_parameters: one actor and one critic (and their targets) for all agents (parameter
-        sharing, Gupta et al. 2017, Sec. 3; Terry et al. 2020), for envs whose agents are alike (equal
-        observation and action sizes, e.g. simple_spread): each update then learns from every agent's
-        transitions. Each critic reads its own agent first: ``Q(o_i, o_-i, a_i, a_-i)``, the others in the
-        env's order (as MPE lists other agents in an observation). Losses are averaged over agents.
+    :param share_parameters: one actor and one critic (and their targets) for each kind of agent, the
+        name without its ``_<n>`` (parameter sharing, Gupta et al. 2017, Sec. 3; Terry et al. 2020):
+        simple_spread's three agents share one, simple_adversary's two cooperating agents one and its
+        adversary its own. Each update then learns from every agent of a kind. Every critic reads its own
+        agent first: ``Q(o_i, o_-i, a_i, a_-i)``, the others in the env's order (as MPE lists other agents
+        in an observation). Losses are averaged over the agents of a kind.
     :param team_from_target: the team (:attr:`MADDPG.team`: evaluation, best checkpoint, zoo export) is the
         target actor, the Polyak average of the actor's recent weights (rate ``tau``), not the last actor.
     """
@@ -156,21 +170,25 @@ class MADDPG:
         lay, hidden = self.layout, self.config.net_arch
         critic_hidden = hidden if self.config.critic_net_arch is None else self.config.critic_net_arch
 
-        self._check_sharing()
-        net = SharedMLP if self.config.share_parameters else BatchedMLP
+        self.model_of = self._sharing_groups()  # each agent's network (0..A-1 without sharing)
+
+        def net(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> BatchedMLP:
+            if self.config.share_parameters:
+                return GroupedMLP(self.model_of, in_dim, hidden, out_dim)
+            return BatchedMLP(lay.n_agents, in_dim, hidden, out_dim)
 
         th.manual_seed(self.seed)
-        self.actor = net(lay.n_agents, lay.max_obs, hidden, lay.max_act)
-        self.critic = net(lay.n_agents, lay.critic_dim, critic_hidden, 1)
-        self.actor_target = net(lay.n_agents, lay.max_obs, hidden, lay.max_act)
-        self.critic_target = net(lay.n_agents, lay.critic_dim, critic_hidden, 1)
+        self.actor = net(lay.max_obs, hidden, lay.max_act)
+        self.critic = net(lay.critic_dim, critic_hidden, 1)
+        self.actor_target = net(lay.max_obs, hidden, lay.max_act)
+        self.critic_target = net(lay.critic_dim, critic_hidden, 1)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         # (critic, its target) pairs: one, or two with ``twin_critics`` (the actor reads the first)
         self.critics = [(self.critic, self.critic_target)]
         if self.config.twin_critics:
-            self.critic2 = net(lay.n_agents, lay.critic_dim, critic_hidden, 1)
-            self.critic2_target = net(lay.n_agents, lay.critic_dim, critic_hidden, 1)
+            self.critic2 = net(lay.critic_dim, critic_hidden, 1)
+            self.critic2_target = net(lay.critic_dim, critic_hidden, 1)
             self.critic2_target.load_state_dict(self.critic2.state_dict())
             self.critics.append((self.critic2, self.critic2_target))
         self._restrict_local_critics()
@@ -199,7 +217,10 @@ class MADDPG:
             own_rows[a, :d] = th.arange(start, start + d)
             start += 0 if self.config.share_parameters else d
         self.own_rows = own_rows
-        self.agent_rows = th.arange(lay.n_agents).unsqueeze(1) * (not self.config.share_parameters)
+        self.agent_rows = th.tensor(self.model_of).unsqueeze(1)  # each agent's critic (its group's)
+        # each agent's loss weight: 1 / the agents sharing its networks (None: all 1, no multiply)
+        sizes = np.bincount(self.model_of)[self.model_of]
+        self.agent_weights = th.tensor(1.0 / sizes).float() if self.config.share_parameters else None
         self.shared_index = self._agent_first_index() if self.config.share_parameters else None
 
         self.num_timesteps = 0
@@ -209,24 +230,29 @@ class MADDPG:
         self.last_losses: dict[str, float] = {}
         self.wall_time = 0.0
 
-    def _check_sharing(self) -> None:
-        """``share_parameters`` needs agents with equal observation and action sizes and no local critic."""
+    def _sharing_groups(self) -> list[int]:
+        """Each agent's network index: its own without ``share_parameters``, else one per kind of agent
+        (:func:`agent_kind`), whose agents must have equal observation and action sizes."""
         lay, cfg = self.layout, self.config
         if not cfg.share_parameters:
-            return
-        if len(set(lay.obs_dims)) > 1 or len(set(lay.act_dims)) > 1:
-            obs = dict(zip(lay.agents, lay.obs_dims, strict=True))
-            act = dict(zip(lay.agents, lay.act_dims, strict=True))
-            raise ValueError(
-                "share_parameters=true needs agents with equal observation and action sizes; "
-                f"{self.env_name} has observation sizes {obs} and action sizes {act}; set "
-                "share_parameters=false"
-            )
+            return list(range(lay.n_agents))
         if cfg.local_critic:
             raise ValueError(
-                f"share_parameters=true shares one critic, so no agent can have a local_critic; got "
-                f"local_critic={list(cfg.local_critic)}"
+                "share_parameters=true shares critics, which a local_critic cannot; got "
+                f"local_critic={list(cfg.local_critic)}: set share_parameters=false or local_critic=[]"
             )
+        groups = kind_groups(lay.agents)
+        for g in set(groups):
+            members = [a for a, k in enumerate(groups) if k == g]
+            if len({(lay.obs_dims[a], lay.act_dims[a]) for a in members}) > 1:
+                found = {lay.agents[a]: (lay.obs_dims[a], lay.act_dims[a]) for a in members}
+                kind = agent_kind(lay.agents[members[0]])
+                raise ValueError(
+                    f"share_parameters=true shares one network among the {kind!r} "
+                    f"agents of {self.env_name}, but their (observation, action) sizes differ: {found}; set "
+                    "share_parameters=false"
+                )
+        return groups
 
     def _agent_first_index(self) -> th.Tensor:
         """``[A, critic_dim]`` columns of ``_critic_input``'s flat input that put agent ``i`` first: its own
@@ -278,7 +304,7 @@ class MADDPG:
         :class:`~sb3_marlsec.teams.maddpg.MADDPGTeam` (a copy)."""
         actor = self.actor_target if self.config.team_from_target else self.actor
         return MADDPGTeam(
-            actor.unshared() if isinstance(actor, SharedMLP) else actor,
+            actor.unshared() if isinstance(actor, GroupedMLP) else actor,
             self.layout,
             action_spaces=self.action_spaces,
             observation_spaces=self.observation_spaces,
@@ -376,6 +402,10 @@ class MADDPG:
             .transpose(0, 1)
         )
 
+    def _over_agents(self, per_agent: th.Tensor) -> th.Tensor:
+        """The sum of ``[A]`` per-agent losses; shared networks: each weighted by 1 / its kind's agents."""
+        return per_agent.sum() if self.agent_weights is None else (per_agent * self.agent_weights).sum()
+
     def train_step(self, batch: JointBatch) -> dict[str, float]:
         """One batched update of every agent's critic(s), then actor, then the targets; with ``policy_delay``
         N the actor and targets only on every N-th call (``num_updates`` counts critic updates). Returns
@@ -393,9 +423,8 @@ class MADDPG:
 
         critic_in = self._critic_input(batch.obs, batch.actions)  # [B, critic_dim]
         # agents (and twin critics) are independent: a sum of MSEs
-        over_agents = th.Tensor.mean if cfg.share_parameters else th.Tensor.sum
         critic_loss = sum(
-            over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
+            self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
             for critic, _ in self.critics
         )
         self.critic_opt.zero_grad(set_to_none=True)
@@ -420,7 +449,7 @@ class MADDPG:
         delta = own - batch.actions.transpose(0, 1)
         q_pi = self.critic.tail(base.baddbmm_(delta, own_weights)).squeeze(-1)  # base is this step's own
         reg = th.where(self.act_mask, logits, 0.0).pow(2).sum(-1) / self.act_mask.sum(-1)
-        actor_loss = over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
+        actor_loss = self._over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
@@ -493,11 +522,16 @@ class MADDPG:
         action_spaces = {a: probe.action_space(a) for a in agents}
         observation_spaces = {a: probe.observation_space(a) for a in agents}
         layout = AgentLayout.from_spaces(observation_spaces, action_spaces)
-        net = SharedMLP if config.share_parameters else BatchedMLP
-        actor = net(layout.n_agents, layout.max_obs, config.net_arch, layout.max_act)
-        actor.load_state_dict(state["actor_target" if config.team_from_target else "actor"])
+        weights = state["actor_target" if config.team_from_target else "actor"]
+        if config.share_parameters:
+            grouped = GroupedMLP(kind_groups(layout.agents), layout.max_obs, config.net_arch, layout.max_act)
+            grouped.load_state_dict(weights)
+            actor = grouped.unshared()
+        else:
+            actor = BatchedMLP(layout.n_agents, layout.max_obs, config.net_arch, layout.max_act)
+            actor.load_state_dict(weights)
         team = MADDPGTeam(
-            actor.unshared() if isinstance(actor, SharedMLP) else actor,
+            actor,
             layout,
             action_spaces=action_spaces,
             observation_spaces=observation_spaces,
