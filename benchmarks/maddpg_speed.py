@@ -10,9 +10,10 @@ fused Adam and the same written-out softmax, so the part due to batching alone c
         [--net-arch 64,64] [--run runs/maddpg/simple_spread_v3/seed0] [--variants]
 
 ``--variants`` also times the batched update with ``twin_critics`` (MATD3), with and without
-``policy_delay=2``, on the same batches, as a ratio to the default batched update. Every method is timed in
-each of ``--rounds`` interleaved rounds; a ratio printed is the median of the per-round ratios (so it need
-not equal the quotient of the two medians printed beside it).
+``policy_delay=2``, and with ``share_parameters`` (one network per kind of agent), on the same batches, as a
+ratio to the default batched update. Every method is timed in each of ``--rounds`` interleaved rounds; a
+ratio printed is the median of the per-round ratios (so it need not equal the quotient of the two medians
+printed beside it).
 
 ``--run`` reads a ``marlsec train-team`` run's ``evaluations.jsonl`` and prints the wall time at which the
 validation metric first reached the goal (simple_spread: 1.60 occupied landmarks; simple_adversary:
@@ -146,7 +147,7 @@ def main() -> None:
     parser.add_argument("--collect", type=int, default=20_000, help="env steps for the collection rate")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch-sizes", type=lambda s: [int(x) for x in s.split(",")], default=[1024, 256])
-    parser.add_argument("--variants", action="store_true", help="also twin critics, policy_delay 1 and 2")
+    parser.add_argument("--variants", action="store_true", help="also twin critics, policy_delay 2, shared")
     parser.add_argument("--run", type=Path, help="a train-team run folder, for the time to the goal")
     parser.add_argument(
         "--net-arch", type=lambda s: [int(x) for x in s.split(",")], default=[64, 64], help="hidden sizes"
@@ -171,8 +172,12 @@ def main() -> None:
     loop, loop_fused = LoopMADDPG(algo), LoopMADDPG(algo, fused=True)
     variants = {}
     if args.variants:
-        for name, kw in (("twin", {}), ("twin, policy_delay 2", {"policy_delay": 2})):
-            variants[name] = MADDPG(args.env, seed=0, buffer_size=10, twin_critics=True, **nets, **kw)
+        for name, kw in (
+            ("twin", {"twin_critics": True}),
+            ("twin, policy_delay 2", {"twin_critics": True, "policy_delay": 2}),
+            ("shared parameters", {"share_parameters": True}),
+        ):
+            variants[name] = MADDPG(args.env, seed=0, buffer_size=10, **nets, **kw)
     arch = list(algo.config.net_arch)
     critic = arch if args.critic_net_arch is None else args.critic_net_arch
     print(
