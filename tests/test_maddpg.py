@@ -595,6 +595,12 @@ def test_shared_parameters_kinds_and_refusals(monkeypatch):
         ValueError, match=r"among the 'agent' agents of simple_v3, but their .* differ: .*'agent_1': \(6, 5\)"
     ):
         MADDPG("simple_v3", share_parameters=True)
+    interleaved = AgentLayout(("agent_0", "adversary_0", "agent_1"), (4, 4, 4), (5, 5, 5))
+    monkeypatch.setattr(AgentLayout, "from_spaces", classmethod(lambda cls, o, a: interleaved))
+    with pytest.raises(
+        ValueError, match=r"other agents' kinds in the same order.*'agent_1': \['agent', 'adversary'\]"
+    ):
+        MADDPG("simple_v3", share_parameters=True)
     monkeypatch.undo()
     with pytest.raises(ValueError, match=r"which a local_critic cannot; got local_critic=\['agent_0'\]"):
         MADDPG("simple_spread_v3", share_parameters=True, local_critic=["agent_0"])

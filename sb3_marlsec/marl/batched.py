@@ -173,7 +173,7 @@ class GroupedMLP(BatchedMLP):
         if sorted(set(model_of)) != list(range(n_groups)):
             raise ValueError(f"model_of must use every group 0..{n_groups - 1}, got {list(model_of)}")
         super().__init__(n_groups, in_dim, hidden, out_dim)
-        self.model_of = th.tensor(list(model_of), dtype=th.long)
+        self.register_buffer("model_of", th.tensor(list(model_of), dtype=th.long), persistent=False)
         self.n_agents = len(model_of)
         self.dims = (in_dim, tuple(hidden), out_dim)
 

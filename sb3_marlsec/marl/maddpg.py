@@ -252,6 +252,18 @@ class MADDPG:
                     f"agents of {self.env_name}, but their (observation, action) sizes differ: {found}; set "
                     "share_parameters=false"
                 )
+        for g in set(groups):  # a shared critic's input slots must mean the same for all agents of a kind
+            members = [a for a, k in enumerate(groups) if k == g]
+            others = {
+                lay.agents[a]: [agent_kind(lay.agents[j]) for j in range(lay.n_agents) if j != a]
+                for a in members
+            }
+            if len({tuple(o) for o in others.values()}) > 1:
+                raise ValueError(
+                    "share_parameters=true needs each kind's agents to see the other agents' kinds in the "
+                    f"same order, but in {self.env_name} {others} differ (agents: {list(lay.agents)}); set "
+                    "share_parameters=false"
+                )
         return groups
 
     def _agent_first_index(self) -> th.Tensor:
