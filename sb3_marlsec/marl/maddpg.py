@@ -433,7 +433,7 @@ class MADDPG:
                 q_next = th.minimum(q_next, target_net(next_in).squeeze(-1))
             target = batch.rewards.T + cfg.gamma * (1.0 - batch.dones).unsqueeze(0) * q_next
 
-        critic_in = self._critic_input(batch.obs, batch.actions)  # [B, critic_dim]
+        critic_in = self._critic_input(batch.obs, batch.actions)  # [B, critic_dim] (shared: [A, B, ...])
         # agents (and twin critics) are independent: a sum of MSEs
         critic_loss = sum(
             self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
