@@ -91,6 +91,7 @@ class BatchedMLP(nn.Module):
         super().__init__()
         dims = [in_dim, *hidden, out_dim]
         self.n_models = n_models
+        self.n_agents = n_models  # the networks evaluated (one per agent; GroupedMLP: agents share models)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in itertools.pairwise(dims):
@@ -105,14 +106,14 @@ class BatchedMLP(nn.Module):
     def forward(self, x: th.Tensor) -> th.Tensor:
         """``x``: ``[n_models, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all models)."""
         if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_models, -1, -1)
-        return self._run(x, self._layers, input_relu=False)
+            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
+        return self._run(x, self._agent_layers(self._layers), input_relu=False)
 
     def first(self, x: th.Tensor) -> th.Tensor:
         """The first layer's pre-activation ``x W_0 + b_0`` (``[n_models, batch, hidden_0]``)."""
         if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_models, -1, -1)
-        weight, bias = self._layers[0]
+            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
+        ((weight, bias),) = self._agent_layers(self._layers[:1])
         return th.baddbmm(bias, x, weight)
 
     def tail(self, pre: th.Tensor) -> th.Tensor:
@@ -123,7 +124,15 @@ class BatchedMLP(nn.Module):
         """
         if len(self._layers) == 1:
             return pre
-        return self._run(pre, self._layers[1:], input_relu=True)
+        return self._run(pre, self._agent_layers(self._layers[1:]), input_relu=True)
+
+    def _agent_layers(self, layers: tuple[tuple[nn.Parameter, nn.Parameter], ...]) -> tuple[Any, ...]:
+        """Each agent's (weight, bias) per layer: here the models' own (GroupedMLP gathers its groups')."""
+        return layers
+
+    def unshared(self) -> BatchedMLP:
+        """The per-agent networks as a plain ``BatchedMLP`` (this one; :class:`GroupedMLP` makes a copy)."""
+        return self
 
     @staticmethod
     def _run(
@@ -175,32 +184,15 @@ class GroupedMLP(BatchedMLP):
         super().__init__(n_groups, in_dim, hidden, out_dim)
         self.register_buffer("model_of", th.tensor(list(model_of), dtype=th.long), persistent=False)
         self.n_agents = len(model_of)
-        self.dims = (in_dim, tuple(hidden), out_dim)
 
     def _agent_layers(self, layers: tuple[tuple[nn.Parameter, nn.Parameter], ...]) -> tuple[Any, ...]:
         return tuple((w.index_select(0, self.model_of), b.index_select(0, self.model_of)) for w, b in layers)
 
-    def forward(self, x: th.Tensor) -> th.Tensor:
-        """``x``: ``[n_agents, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all agents)."""
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
-        return self._run(x, self._agent_layers(self._layers), input_relu=False)
-
-    def first(self, x: th.Tensor) -> th.Tensor:
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
-        ((weight, bias),) = self._agent_layers(self._layers[:1])
-        return th.baddbmm(bias, x, weight)
-
-    def tail(self, pre: th.Tensor) -> th.Tensor:
-        if len(self._layers) == 1:
-            return pre
-        return self._run(pre, self._agent_layers(self._layers[1:]), input_relu=True)
-
     def unshared(self) -> BatchedMLP:
         """A per-agent :class:`BatchedMLP`: each agent a copy of its group's parameters (a new module)."""
-        in_dim, hidden, out_dim = self.dims
-        out = BatchedMLP(self.n_agents, in_dim, hidden, out_dim)
+        weights = list(self.weights)
+        hidden = [w.shape[2] for w in weights[:-1]]
+        out = BatchedMLP(self.n_agents, weights[0].shape[1], hidden, weights[-1].shape[2])
         with th.no_grad():
             for dst, src in zip(out.parameters(), self.parameters(), strict=True):
                 dst.copy_(src.index_select(0, self.model_of))

@@ -31,7 +31,7 @@ from sb3_marlsec.hyperparams import check_value_types
 from sb3_marlsec.marl.batched import BatchedMLP, GroupedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
-from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
+from sb3_marlsec.serialization import atomic_write_bytes
 from sb3_marlsec.teams.maddpg import MADDPGTeam
 
 TRAIN_SEED_BASE = 10_000_000
@@ -51,6 +51,13 @@ def kind_groups(agents: tuple[str, ...] | list[str]) -> list[int]:
     kinds = [agent_kind(a) for a in agents]
     order = list(dict.fromkeys(kinds))
     return [order.index(k) for k in kinds]
+
+
+def _mlp(model_of: list[int], shared: bool, in_dim: int, hidden: tuple[int, ...], out_dim: int) -> BatchedMLP:
+    """Every agent's network: one per group of ``model_of`` if ``shared``, else one per agent."""
+    if shared:
+        return GroupedMLP(model_of, in_dim, hidden, out_dim)
+    return BatchedMLP(len(model_of), in_dim, hidden, out_dim)
 
 
 @dataclass(frozen=True)
@@ -173,9 +180,7 @@ class MADDPG:
         self.model_of = self._sharing_groups()  # each agent's network (0..A-1 without sharing)
 
         def net(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> BatchedMLP:
-            if self.config.share_parameters:
-                return GroupedMLP(self.model_of, in_dim, hidden, out_dim)
-            return BatchedMLP(lay.n_agents, in_dim, hidden, out_dim)
+            return _mlp(self.model_of, self.config.share_parameters, in_dim, hidden, out_dim)
 
         th.manual_seed(self.seed)
         self.actor = net(lay.max_obs, hidden, lay.max_act)
@@ -244,16 +249,15 @@ class MADDPG:
         groups = kind_groups(lay.agents)
         for g in set(groups):
             members = [a for a, k in enumerate(groups) if k == g]
+            kind = agent_kind(lay.agents[members[0]])
             if len({(lay.obs_dims[a], lay.act_dims[a]) for a in members}) > 1:
                 found = {lay.agents[a]: (lay.obs_dims[a], lay.act_dims[a]) for a in members}
-                kind = agent_kind(lay.agents[members[0]])
                 raise ValueError(
                     f"share_parameters=true shares one network among the {kind!r} "
                     f"agents of {self.env_name}, but their (observation, action) sizes differ: {found}; set "
                     "share_parameters=false"
                 )
-        for g in set(groups):  # a shared critic's input slots must mean the same for all agents of a kind
-            members = [a for a, k in enumerate(groups) if k == g]
+            # a shared critic's input slots must mean the same for all agents of a kind
             others = {
                 lay.agents[a]: [agent_kind(lay.agents[j]) for j in range(lay.n_agents) if j != a]
                 for a in members
@@ -316,7 +320,7 @@ class MADDPG:
         :class:`~sb3_marlsec.teams.maddpg.MADDPGTeam` (a copy)."""
         actor = self.actor_target if self.config.team_from_target else self.actor
         return MADDPGTeam(
-            actor.unshared() if isinstance(actor, GroupedMLP) else actor,
+            actor.unshared(),
             self.layout,
             action_spaces=self.action_spaces,
             observation_spaces=self.observation_spaces,
@@ -534,22 +538,22 @@ class MADDPG:
         action_spaces = {a: probe.action_space(a) for a in agents}
         observation_spaces = {a: probe.observation_space(a) for a in agents}
         layout = AgentLayout.from_spaces(observation_spaces, action_spaces)
-        weights = state["actor_target" if config.team_from_target else "actor"]
-        if config.share_parameters:
-            grouped = GroupedMLP(kind_groups(layout.agents), layout.max_obs, config.net_arch, layout.max_act)
-            grouped.load_state_dict(weights)
-            actor = grouped.unshared()
-        else:
-            actor = BatchedMLP(layout.n_agents, layout.max_obs, config.net_arch, layout.max_act)
-            actor.load_state_dict(weights)
+        actor = _mlp(
+            kind_groups(layout.agents),
+            config.share_parameters,
+            layout.max_obs,
+            config.net_arch,
+            layout.max_act,
+        )
+        actor.load_state_dict(state["actor_target" if config.team_from_target else "actor"])
         team = MADDPGTeam(
-            actor,
+            actor.unshared(),
             layout,
             action_spaces=action_spaces,
             observation_spaces=observation_spaces,
             hidden=config.net_arch,
         )
-        team.source, team.source_sha256 = str(Path(path).resolve()), sha256_file(path)
+        team.set_source(path)
         return team
 
     @classmethod

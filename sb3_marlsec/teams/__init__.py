@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 from pettingzoo.utils.env import ParallelEnv
@@ -87,7 +86,6 @@ def _team_from_checkpoint(path: str | os.PathLike[str]) -> Team:
     import torch as th
 
     from sb3_marlsec.marl import maddpg, qmix
-    from sb3_marlsec.serialization import sha256_file
 
     formats = [maddpg.CHECKPOINT_FORMAT, qmix.CHECKPOINT_FORMAT]
     try:
@@ -100,7 +98,7 @@ def _team_from_checkpoint(path: str | os.PathLike[str]) -> Team:
     if kind == qmix.CHECKPOINT_FORMAT:
         with th.random.fork_rng(devices=[]):  # QMIX.load restores the run's RNG state: keep the caller's
             team = qmix.QMIX.load(path).team  # builds the SMAX env: needs the smax extra
-        team.source, team.source_sha256 = str(Path(path).resolve()), sha256_file(path)
+        team.set_source(path)
         return team
     raise ValueError(
         f"{str(path)!r} is a torch file but not a training checkpoint (format {kind!r}; valid: {formats}); "

@@ -237,8 +237,13 @@ class Team(ABC):
             action_spaces=action_spaces,
             observation_spaces=observation_spaces,
         )
-        team.source, team.source_sha256 = str(Path(path).resolve()), sha256_file(path)  # for make_attack
+        team.set_source(path)
         return team
+
+    def set_source(self, path: str | os.PathLike[str]) -> None:
+        """Record the file this team was read from: its absolute path as :attr:`source` and its sha256 as
+        :attr:`source_sha256` (what an attack made against it saves, ``make_attack``'s team_ref)."""
+        self.source, self.source_sha256 = str(Path(path).resolve()), sha256_file(path)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(agents={self.agents})"
