@@ -15,6 +15,10 @@ ratio to the default batched update. Every method is timed in each of ``--rounds
 ratio printed is the median of the per-round ratios (so it need not equal the quotient of the two medians
 printed beside it).
 
+``--malloc default`` leaves glibc's memory settings as they are; by default the benchmark keeps freed memory
+for the next update (:func:`sb3_marlsec.marl.malloc.retain_freed_memory`), as ``marlsec train-team`` does,
+for both the batched update and the loop.
+
 ``--run`` reads a ``marlsec train-team`` run's ``evaluations.jsonl`` and prints the wall time at which the
 validation metric first reached the goal (simple_spread: 1.60 occupied landmarks; simple_adversary:
 squared distance 0.17).
@@ -35,6 +39,7 @@ from torch import nn
 from sb3_marlsec.marl import MADDPG
 from sb3_marlsec.marl.buffer import JointBatch
 from sb3_marlsec.marl.layout import gumbel_softmax
+from sb3_marlsec.marl.malloc import retain_freed_memory
 
 GOALS = {
     "simple_spread_v3": ("occupied_landmarks", 1.60, True),
@@ -148,6 +153,13 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch-sizes", type=lambda s: [int(x) for x in s.split(",")], default=[1024, 256])
     parser.add_argument("--variants", action="store_true", help="also twin critics, policy_delay 2, shared")
+    parser.add_argument(
+        "--malloc",
+        choices=["retain", "default"],
+        default="retain",
+        help="retain: keep freed memory for the next update, as marlsec train-team does "
+        "(sb3_marlsec.marl.malloc); default: glibc's own settings",
+    )
     parser.add_argument("--run", type=Path, help="a train-team run folder, for the time to the goal")
     parser.add_argument(
         "--net-arch", type=lambda s: [int(x) for x in s.split(",")], default=[64, 64], help="hidden sizes"
@@ -162,6 +174,9 @@ def main() -> None:
     if args.rounds < 1 or args.updates < 1:
         parser.error(f"--rounds and --updates must be >= 1, got {args.rounds} and {args.updates}")
     th.set_num_threads(args.threads)
+    malloc = args.malloc
+    if malloc == "retain" and not retain_freed_memory():
+        malloc = "default (not glibc)"
     nets = {"net_arch": args.net_arch, "critic_net_arch": args.critic_net_arch}
 
     algo = MADDPG(args.env, seed=0, learning_starts=10**12, buffer_size=args.collect + 10_000, **nets)
@@ -182,7 +197,7 @@ def main() -> None:
     critic = arch if args.critic_net_arch is None else args.critic_net_arch
     print(
         f"env {args.env}, {algo.layout.n_agents} agents, actors {arch}, critics {critic}, "
-        f"torch threads {args.threads}"
+        f"torch threads {args.threads}, malloc {malloc}"
     )
     print(f"collection ({algo.config.n_envs} envs in lockstep): {steps_per_s:,.0f} env steps/s")
     for batch_size in args.batch_sizes:

@@ -222,6 +222,7 @@ def _zoo(args: argparse.Namespace) -> int:
 
 
 def _train_team(args: argparse.Namespace) -> int:
+    from sb3_marlsec.marl.malloc import retain_freed_memory
     from sb3_marlsec.training import parse_overrides, train_team
 
     if args.timesteps is not None and args.timesteps < 1:
@@ -230,6 +231,7 @@ def _train_team(args: argparse.Namespace) -> int:
         valid = list(SMAX_ENV_NAMES) if args.algo == "qmix" else "the MPE scenarios"
         raise UsageError(f"train-team: --algo {args.algo} does not train on --env {args.env}; valid: {valid}")
     _threads("train-team", args.threads)
+    retain_freed_memory()  # the same numbers, fewer page faults per update (sb3_marlsec/marl/malloc.py)
     result = train_team(
         args.algo,
         args.env,

@@ -102,13 +102,15 @@ def _autograd_mlp(layers, x, *, input_relu=False):
 
 @pytest.mark.parametrize("hidden", [[], [6], [5, 7]])
 @pytest.mark.parametrize("shared_input", [False, True])
-def test_batched_mlp_function_is_bit_for_bit_autograd(hidden, shared_input):
+@pytest.mark.parametrize("out_dim", [1, 2])  # 1: a critic (the backward's outer-product branch)
+def test_batched_mlp_function_is_bit_for_bit_autograd(hidden, shared_input, out_dim):
     """The hand-written backward (in-place ReLU gradients) gives autograd's exact bits: outputs, every
-    parameter's gradient and the input's gradient (through ``tail``'s leading ReLU too)."""
+    parameter's gradient and the input's gradient (through ``tail``'s leading ReLU too, and through the
+    ``delta`` that ``tail`` adds to its input in place)."""
     th.manual_seed(1)
-    net = BatchedMLP(3, 4, hidden, 2)
+    net = BatchedMLP(3, 4, hidden, out_dim)
     x = th.randn(9, 4) if shared_input else th.randn(3, 9, 4)
-    upstream = th.randn(3, 9, 2)
+    upstream = th.randn(3, 9, out_dim)
 
     def grads(fn):
         net.zero_grad(set_to_none=True)
@@ -126,6 +128,23 @@ def test_batched_mlp_function_is_bit_for_bit_autograd(hidden, shared_input):
     grad_tail = th.autograd.grad((net.tail(pre) * upstream).sum(), pre)[0]
     ref = _autograd_mlp(net._layers[1:], pre, input_relu=True) if hidden else pre
     assert th.equal(grad_tail, th.autograd.grad((ref * upstream).sum(), pre)[0])
+    # MADDPG's actor loss: pre + delta @ delta_weight, summed in pre's memory (pre is given up)
+    base = th.randn(3, 9, hidden[0] if hidden else out_dim)
+    delta = th.randn(3, 9, 5, requires_grad=True)
+    delta_weight = th.randn(3, 5, base.shape[2], requires_grad=True)
+    ref = th.baddbmm(base, delta, delta_weight)
+    ref = _autograd_mlp(net._layers[1:], ref, input_relu=True) if hidden else ref
+    out = net.tail(base.clone(), delta, delta_weight)
+    assert th.equal(out, ref)
+    got = th.autograd.grad((out * upstream).sum(), [delta, delta_weight])
+    want = th.autograd.grad((ref * upstream).sum(), [delta, delta_weight])
+    assert all(th.equal(a, b) for a, b in zip(got, want, strict=True))
+    with th.no_grad():
+        assert th.equal(net.tail(base.clone(), delta, delta_weight), ref)
+    with pytest.raises(ValueError, match="must not require a gradient"):  # it would be overwritten
+        net.tail(pre, delta, delta_weight)
+    with pytest.raises(ValueError, match="delta and delta_weight together"):
+        net.tail(base.clone(), delta)
     with th.no_grad():  # the no-graph path (teams, targets): the same values
         assert th.equal(net(x), ref_out)
     net.requires_grad_(True)

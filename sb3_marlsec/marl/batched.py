@@ -27,7 +27,9 @@ from torch import nn
 class _BatchedMLPFunction(th.autograd.Function):
     """``[relu] -> (baddbmm, relu)* -> baddbmm`` over stacked per-model weights, with a hand-written backward.
 
-    Inputs: ``x`` ``[n, batch, in]``, ``input_relu`` (apply a ReLU to ``x`` first), then ``weight_0, bias_0,
+    Inputs: ``x`` ``[n, batch, in]``, ``input_relu`` (apply a ReLU to ``x`` first), ``delta`` and
+    ``delta_weight`` (``None``, or the network's input is ``x + delta @ delta_weight``, computed in ``x``'s
+    memory: ``x`` must be a tensor without a graph that its caller gives up), then ``weight_0, bias_0,
     weight_1, ...``. The backward repeats autograd's formulas for ``baddbmm`` (``dW = h^T g``, ``db = sum g``,
     ``dh = g W^T``) and for ``relu`` (``threshold_backward`` on the ReLU's output), but writes the ReLU
     gradient into the freshly made ``dh`` instead of a new buffer. First-order only: a backward that
@@ -36,9 +38,21 @@ class _BatchedMLPFunction(th.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx: Any, x: th.Tensor, input_relu: bool, *params: th.Tensor) -> th.Tensor:
+    def forward(
+        ctx: Any,
+        x: th.Tensor,
+        input_relu: bool,
+        delta: th.Tensor | None,
+        delta_weight: th.Tensor | None,
+        *params: th.Tensor,
+    ) -> th.Tensor:
         n_layers = len(params) // 2
-        h = th.relu(x) if input_relu else x
+        if delta is not None:  # x + delta @ delta_weight, in x's memory (x is the caller's, given up)
+            h = x.baddbmm_(delta, delta_weight)
+            if input_relu:
+                h.relu_()
+        else:
+            h = th.relu(x) if input_relu else x
         inputs = [h]  # each layer's input (after its ReLU), for the weight gradients and ReLU masks
         for layer in range(n_layers):
             h = th.baddbmm(params[2 * layer + 1], h, params[2 * layer])
@@ -46,7 +60,9 @@ class _BatchedMLPFunction(th.autograd.Function):
                 h.relu_()  # baddbmm's backward needs its inputs, not its output
                 inputs.append(h)
         ctx.input_relu = input_relu
-        ctx.save_for_backward(*inputs, *params[0::2])
+        ctx.has_delta = delta is not None
+        extra = (delta, delta_weight) if delta is not None else ()
+        ctx.save_for_backward(*inputs, *params[0::2], *extra)
         return h
 
     @staticmethod
@@ -56,24 +72,32 @@ class _BatchedMLPFunction(th.autograd.Function):
                 "BatchedMLP's backward is first-order only: no create_graph=True (higher-order gradients)"
             )
         saved = ctx.saved_tensors
+        if ctx.has_delta:
+            saved, (delta, delta_weight) = saved[:-2], saved[-2:]
         n_layers = len(saved) // 2
         inputs, weights = saved[:n_layers], saved[n_layers:]
         needs = ctx.needs_input_grad
+        need_input = needs[0] or needs[2] or needs[3]
         grads: list[th.Tensor | None] = [None] * (2 * n_layers)
         grad_x = None
         for layer in range(n_layers - 1, -1, -1):
             h = inputs[layer]
-            if needs[2 + 2 * layer]:
+            if needs[4 + 2 * layer]:
                 grads[2 * layer] = h.transpose(1, 2).bmm(grad)
-            if needs[3 + 2 * layer]:
+            if needs[5 + 2 * layer]:
                 grads[2 * layer + 1] = grad.sum(dim=1, keepdim=True)
-            if layer == 0 and not needs[0]:
+            if layer == 0 and not need_input:
                 break
-            grad = grad.bmm(weights[layer].transpose(1, 2))
+            if grad.shape[2] == 1:  # a one-unit layer (a critic's Q): an outer product, the same products
+                grad = grad * weights[layer].transpose(1, 2)
+            else:
+                grad = grad.bmm(weights[layer].transpose(1, 2))
             if layer > 0 or ctx.input_relu:  # through the ReLU that made h, in place
                 th.ops.aten.threshold_backward.grad_input(grad, h, 0.0, grad_input=grad)
             grad_x = grad
-        return (grad_x if needs[0] else None, None, *grads)
+        grad_delta = grad_x.bmm(delta_weight.transpose(1, 2)) if needs[2] else None  # baddbmm's formulas
+        grad_delta_weight = delta.transpose(1, 2).bmm(grad_x) if needs[3] else None
+        return (grad_x if needs[0] else None, None, grad_delta, grad_delta_weight, *grads)
 
 
 class BatchedMLP(nn.Module):
@@ -116,15 +140,26 @@ class BatchedMLP(nn.Module):
         ((weight, bias),) = self._agent_layers(self._layers[:1])
         return th.baddbmm(bias, x, weight)
 
-    def tail(self, pre: th.Tensor) -> th.Tensor:
-        """The rest of the network from the first layer's pre-activation ``pre``.
+    def tail(
+        self, pre: th.Tensor, delta: th.Tensor | None = None, delta_weight: th.Tensor | None = None
+    ) -> th.Tensor:
+        """The rest of the network from the first layer's pre-activation ``pre`` (plus ``delta @
+        delta_weight``, ``[n, batch, k] @ [n, k, hidden_0]``, where given).
 
         Splitting here lets a caller change part of the first layer's input cheaply: MADDPG's actor loss
         adds ``(a_i - a_i^buffer) W_0[a_i]`` to the critic's pre-activation on the buffer's joint action.
+        With a ``delta`` the sum is made in ``pre``'s own memory (and its ReLU too): ``pre`` is overwritten,
+        so it must be a tensor without a graph that the caller does not need again.
         """
+        if (delta is None) != (delta_weight is None):
+            raise ValueError("tail: pass delta and delta_weight together, or neither")
+        if delta is not None and pre.requires_grad:
+            raise ValueError("tail: with a delta, pre is overwritten and must not require a gradient")
         if len(self._layers) == 1:
-            return pre
-        return self._run(pre, self._agent_layers(self._layers[1:]), input_relu=True)
+            return pre if delta is None else pre.baddbmm_(delta, delta_weight)
+        return self._run(
+            pre, self._agent_layers(self._layers[1:]), input_relu=True, delta=(delta, delta_weight)
+        )
 
     def _agent_layers(self, layers: tuple[tuple[nn.Parameter, nn.Parameter], ...]) -> tuple[Any, ...]:
         """Each agent's (weight, bias) per layer: here the models' own (GroupedMLP gathers its groups')."""
@@ -136,13 +171,26 @@ class BatchedMLP(nn.Module):
 
     @staticmethod
     def _run(
-        x: th.Tensor, layers: tuple[tuple[nn.Parameter, nn.Parameter], ...], *, input_relu: bool
+        x: th.Tensor,
+        layers: tuple[tuple[nn.Parameter, nn.Parameter], ...],
+        *,
+        input_relu: bool,
+        delta: tuple[th.Tensor | None, th.Tensor | None] = (None, None),
     ) -> th.Tensor:
         params = [t for layer in layers for t in layer]
-        if th.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in params)):
-            return _BatchedMLPFunction.apply(x, input_relu, *params)
+        if th.is_grad_enabled() and (
+            x.requires_grad
+            or any(t is not None and t.requires_grad for t in delta)
+            or any(p.requires_grad for p in params)
+        ):
+            return _BatchedMLPFunction.apply(x, input_relu, *delta, *params)
         # no graph to build (a team's act, targets): the same operations, every ReLU in place
-        h = th.relu(x) if input_relu else x
+        if delta[0] is not None:
+            h = x.baddbmm_(*delta)
+            if input_relu:
+                h.relu_()
+        else:
+            h = th.relu(x) if input_relu else x
         for i, (weight, bias) in enumerate(layers):
             h = th.baddbmm(bias, h, weight)
             if i < len(layers) - 1:

@@ -463,7 +463,7 @@ class MADDPG:
         base = self.critic.first(critic_in)  # [A, B, hidden], with the just-updated critic; no graph to build
         own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
         delta = own - batch.actions.transpose(0, 1)
-        q_pi = self.critic.tail(base.baddbmm_(delta, own_weights)).squeeze(-1)  # base is this step's own
+        q_pi = self.critic.tail(base, delta, own_weights).squeeze(-1)  # base is this step's own (overwritten)
         reg = th.where(self.act_mask, logits, 0.0).pow(2).sum(-1) / self.act_mask.sum(-1)
         actor_loss = self._over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
         self.actor_opt.zero_grad(set_to_none=True)
