@@ -31,6 +31,7 @@ from sb3_marlsec.hyperparams import check_value_types
 from sb3_marlsec.marl.batched import BatchedMLP, GroupedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
+from sb3_marlsec.marl.optim import FusedAdam
 from sb3_marlsec.serialization import atomic_write_bytes
 from sb3_marlsec.teams.maddpg import MADDPGTeam
 
@@ -201,8 +202,8 @@ class MADDPG:
             target.requires_grad_(False)
         critic_params = [p for critic, _ in self.critics for p in critic.parameters()]
         # fused: one kernel per step for all parameters (3x faster than the default on this CPU)
-        self.actor_opt = th.optim.Adam(self.actor.parameters(), lr=self.config.learning_rate, fused=True)
-        self.critic_opt = th.optim.Adam(critic_params, lr=self.config.learning_rate, fused=True)
+        self.actor_opt = FusedAdam(self.actor.parameters(), lr=self.config.learning_rate)
+        self.critic_opt = FusedAdam(critic_params, lr=self.config.learning_rate)
 
         self.buffer = JointReplayBuffer(self.config.buffer_size, lay.n_agents, lay.max_obs, lay.max_act)
         self.rng = np.random.default_rng(self.seed)
@@ -473,9 +474,8 @@ class MADDPG:
         self.critic.requires_grad_(True)
 
         with th.no_grad():
-            for net, tgt in [(self.actor, self.actor_target), *self.critics]:
-                for p, tp in zip(net.parameters(), tgt.parameters(), strict=True):
-                    tp.lerp_(p, cfg.tau)
+            for net, tgt in [(self.actor, self.actor_target), *self.critics]:  # Polyak: one call per pair
+                th._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
         self.last_losses = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
         return self.last_losses
 

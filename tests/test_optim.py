@@ -1,0 +1,84 @@
+"""sb3_marlsec.marl.optim.FusedAdam: bit for bit torch's Adam(fused=True), state dict and all."""
+
+from __future__ import annotations
+
+import copy
+
+import torch as th
+
+from sb3_marlsec.marl.batched import BatchedMLP
+from sb3_marlsec.marl.optim import FusedAdam
+
+
+def _pair(lr=1e-2):
+    th.manual_seed(0)
+    net = BatchedMLP(3, 7, [6], 2)
+    twin = BatchedMLP(3, 7, [6], 2)
+    twin.load_state_dict(net.state_dict())
+    return net, twin, FusedAdam(net.parameters(), lr=lr), th.optim.Adam(twin.parameters(), lr=lr, fused=True)
+
+
+def _step(net, opt, grads):
+    opt.zero_grad(set_to_none=True)
+    for p, g in zip(net.parameters(), grads, strict=True):
+        p.grad = None if g is None else g.clone()
+    opt.step()
+
+
+def _same(a, b):
+    return all(th.equal(x, y) for x, y in zip(a.parameters(), b.parameters(), strict=True))
+
+
+def test_fused_adam_is_adam_bit_for_bit():
+    net, twin, ours, theirs = _pair()
+    gen = th.Generator().manual_seed(1)
+    for i in range(12):
+        grads = [th.randn(p.shape, generator=gen) for p in net.parameters()]
+        if i == 3:
+            grads[1] = None  # a parameter without a gradient: Adam.step's own path, which skips it
+        if i == 6:
+            for opt in (ours, theirs):  # a changed step size (MADDPG.load sets the configured lr)
+                opt.param_groups[0]["lr"] = 3e-3
+        _step(net, ours, grads)
+        _step(twin, theirs, grads)
+        assert _same(net, twin), f"step {i}"
+    assert ours._lists is not None  # the fast path is the one that ran
+    state, ref = ours.state_dict(), theirs.state_dict()
+    assert state["param_groups"] == ref["param_groups"]
+    for key, value in ref["state"].items():
+        assert all(th.equal(value[k], state["state"][key][k]) for k in value)
+
+
+def test_fused_adam_load_state_dict_resumes_exactly():
+    net, twin, ours, theirs = _pair()
+    gen = th.Generator().manual_seed(2)
+    batches = [[th.randn(p.shape, generator=gen) for p in net.parameters()] for _ in range(6)]
+    for grads in batches[:3]:
+        _step(net, ours, grads)
+        _step(twin, theirs, grads)
+    resumed_net = BatchedMLP(3, 7, [6], 2)
+    resumed_net.load_state_dict(net.state_dict())
+    resumed = FusedAdam(resumed_net.parameters(), lr=1e-2)
+    resumed.load_state_dict(copy.deepcopy(theirs.state_dict()))  # Adam's own state dict: the same format
+    for grads in batches[3:]:
+        _step(resumed_net, resumed, grads)
+        _step(twin, theirs, grads)
+    assert _same(resumed_net, twin)
+
+
+def test_fused_adam_closure_and_groups_use_adam_step():
+    th.manual_seed(0)
+    w = th.nn.Parameter(th.randn(4))
+    opt = FusedAdam([w], lr=0.1)
+
+    def closure() -> float:
+        w.grad = th.ones(4)
+        return float(w.grad.sum())
+
+    loss = opt.step(closure)
+    assert loss == 4.0 and opt._lists is not None
+    opt.add_param_group({"params": [th.nn.Parameter(th.randn(2))]})
+    assert opt._lists is None
+    w.grad = th.ones(4)
+    opt.step()
+    assert opt._lists is None  # two groups: Adam.step every time
