@@ -148,6 +148,16 @@ def test_batched_mlp_function_is_bit_for_bit_autograd(hidden, shared_input, out_
     with th.no_grad():  # the no-graph path (teams, targets): the same values
         assert th.equal(net(x), ref_out)
     net.requires_grad_(True)
+    # the same with the network's own parameters learning and a fixed delta_weight (the saved-tensor split)
+    fixed = delta_weight.detach()
+    ref = th.baddbmm(base, delta, fixed)
+    ref = _autograd_mlp(net._layers[1:], ref, input_relu=True) if hidden else ref
+    out = net.tail(base.clone(), delta, fixed)
+    inputs = [delta, *net.parameters()]
+    got = th.autograd.grad((out * upstream).sum(), inputs, allow_unused=True)
+    want = th.autograd.grad((ref * upstream).sum(), inputs, allow_unused=True)
+    assert th.equal(out, ref)
+    assert all((a is None and b is None) or th.equal(a, b) for a, b in zip(got, want, strict=True))
     with pytest.raises(RuntimeError, match="first-order only"):  # not a silently wrong second derivative
         th.autograd.grad(net(x3.clone().requires_grad_()).sum(), list(net.parameters()), create_graph=True)
 

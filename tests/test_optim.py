@@ -6,6 +6,7 @@ import copy
 
 import torch as th
 
+from sb3_marlsec.marl import optim
 from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.optim import FusedAdam
 
@@ -29,7 +30,12 @@ def _same(a, b):
     return all(th.equal(x, y) for x, y in zip(a.parameters(), b.parameters(), strict=True))
 
 
-def test_fused_adam_is_adam_bit_for_bit():
+def test_fused_adam_is_adam_bit_for_bit(monkeypatch):
+    fallbacks = []
+    adam_step = optim._adam_step
+    monkeypatch.setattr(
+        optim, "_adam_step", lambda opt, closure: fallbacks.append(1) or adam_step(opt, closure)
+    )
     net, twin, ours, theirs = _pair()
     gen = th.Generator().manual_seed(1)
     for i in range(12):
@@ -39,10 +45,13 @@ def test_fused_adam_is_adam_bit_for_bit():
         if i == 6:
             for opt in (ours, theirs):  # a changed step size (MADDPG.load sets the configured lr)
                 opt.param_groups[0]["lr"] = 3e-3
+        if i == 9:
+            for opt in (ours, theirs):  # an option the kernel call fixes, changed between steps
+                opt.param_groups[0]["maximize"] = True
         _step(net, ours, grads)
         _step(twin, theirs, grads)
         assert _same(net, twin), f"step {i}"
-    assert ours._lists is not None  # the fast path is the one that ran
+    assert len(fallbacks) == 2 + 3  # the first step, the one without a gradient, and the 3 maximising ones
     state, ref = ours.state_dict(), theirs.state_dict()
     assert state["param_groups"] == ref["param_groups"]
     for key, value in ref["state"].items():
@@ -82,3 +91,16 @@ def test_fused_adam_closure_and_groups_use_adam_step():
     w.grad = th.ones(4)
     opt.step()
     assert opt._lists is None  # two groups: Adam.step every time
+
+
+def test_fused_adam_hooks_once_and_copies():
+    net, twin, ours, theirs = _pair()
+    calls = []
+    ours.register_step_pre_hook(lambda *_: calls.append("pre"))
+    ours.register_step_post_hook(lambda *_: calls.append("post"))
+    for _ in range(2):  # a fallback step (the first), then a fast one
+        _step(net, ours, [th.ones_like(p) for p in net.parameters()])
+    assert calls == ["pre", "post", "pre", "post"]  # not twice through Adam.step's own wrapper
+    clone = copy.deepcopy(ours)  # Optimizer pickles only its state: the copy rebuilds its lists
+    assert clone._lists is None
+    clone.step()

@@ -141,4 +141,4 @@ def gumbel_softmax(
 ) -> th.Tensor:
     """A Gumbel-softmax sample (temperature 1, as MADDPG's reference code) within each segment."""
     u = th.rand(logits.shape, generator=generator, dtype=logits.dtype).clamp_(1e-10, 1.0 - 1e-7)
-    return segmented_softmax(logits - th.log(-th.log(u)), masks, fast=fast)
+    return segmented_softmax(logits - u.log_().neg_().log_(), masks, fast=fast)  # -log(-log u), in place

@@ -407,8 +407,11 @@ class MADDPG:
 
     def _critic_input(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         batch = obs.shape[0]
-        obs_flat = obs.reshape(batch, -1).index_select(1, self.obs_index)
-        act_flat = actions.reshape(batch, -1).index_select(1, self.act_index)
+        obs_flat, act_flat = obs.reshape(batch, -1), actions.reshape(batch, -1)
+        if obs_flat.shape[1] != self.obs_index.numel():  # padded agents: their real entries only
+            obs_flat = obs_flat.index_select(1, self.obs_index)
+        if act_flat.shape[1] != self.act_index.numel():
+            act_flat = act_flat.index_select(1, self.act_index)
         joint = th.cat([obs_flat, act_flat], dim=1)  # [B, critic_dim], shared by every agent's critic
         if self.shared_index is None:
             return joint

@@ -14,12 +14,12 @@ keeps up to ``trim_threshold`` bytes of freed memory instead of returning it to 
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import platform
 
 M_TRIM_THRESHOLD = -1  # glibc <malloc.h>
 M_MMAP_THRESHOLD = -3
-MMAP_THRESHOLD_MAX = 32 * 1024 * 1024  # glibc's ceiling for M_MMAP_THRESHOLD on 64-bit systems
+# glibc's ceiling for M_MMAP_THRESHOLD: 32 MiB on 64-bit systems, 512 KiB on 32-bit ones
+MMAP_THRESHOLD_MAX = 32 * 1024 * 1024 if ctypes.sizeof(ctypes.c_void_p) == 8 else 512 * 1024
 
 
 def retain_freed_memory(
@@ -28,7 +28,7 @@ def retain_freed_memory(
     """Keep freed blocks below ``mmap_threshold`` bytes in the heap, and up to ``trim_threshold`` bytes of
     free heap in the process. Process-wide; call it once, in a process that trains.
 
-    :return: whether it took effect (``False`` where the C library is not glibc: macOS, Windows, musl).
+    :return: whether both took effect (``False`` where the C library is not glibc: macOS, Windows, musl).
     """
     if not 0 < mmap_threshold <= MMAP_THRESHOLD_MAX:
         raise ValueError(f"mmap_threshold must be in 1..{MMAP_THRESHOLD_MAX} bytes, got {mmap_threshold}")
@@ -36,9 +36,6 @@ def retain_freed_memory(
         raise ValueError(f"trim_threshold must be in 1..{2**31 - 1} bytes, got {trim_threshold}")
     if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
         return False
-    name = ctypes.util.find_library("c")
-    if name is None:
-        return False
-    mallopt = ctypes.CDLL(name).mallopt
+    mallopt = ctypes.CDLL(None).mallopt  # the process's own C library
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     return bool(mallopt(M_MMAP_THRESHOLD, mmap_threshold)) and bool(mallopt(M_TRIM_THRESHOLD, trim_threshold))

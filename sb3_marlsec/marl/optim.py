@@ -38,11 +38,15 @@ class FusedAdam(th.optim.Adam):
         super().load_state_dict(state_dict)
         self._lists = None  # the state tensors were replaced
 
+    def __setstate__(self, state: dict[str, Any]) -> None:  # copy.deepcopy, pickle
+        super().__setstate__(state)
+        self._lists = None
+
     @th.no_grad()
     def step(self, closure: Callable[[], float] | None = None) -> float | None:  # type: ignore[override]
         lists = self._lists
-        if closure is not None or lists is None or any(p.grad is None for p in lists[0]) or self._scaled():
-            loss = super().step(closure)
+        if closure is not None or lists is None or not self._plain() or any(p.grad is None for p in lists[0]):
+            loss = _adam_step(self, closure)
             self._lists = self._gather()
             return loss
         params, exp_avgs, exp_avg_sqs, steps = lists
@@ -58,9 +62,9 @@ class FusedAdam(th.optim.Adam):
             steps,
             amsgrad=False,
             lr=group["lr"],
-            beta1=float(beta1),
-            beta2=float(beta2),
-            weight_decay=group["weight_decay"],
+            beta1=beta1,
+            beta2=beta2,
+            weight_decay=0.0,
             eps=group["eps"],
             maximize=False,
             grad_scale=None,
@@ -68,15 +72,12 @@ class FusedAdam(th.optim.Adam):
         )
         return None
 
-    def _scaled(self) -> bool:
-        return getattr(self, "grad_scale", None) is not None or getattr(self, "found_inf", None) is not None
-
-    def _gather(self) -> _Lists | None:
-        """The lists for the kernel, or ``None`` where this configuration needs ``Adam.step``."""
+    def _plain(self) -> bool:
+        """One group with the options the kernel call above passes (checked every step: they may change)."""
         if len(self.param_groups) != 1:
-            return None
+            return False
         group = self.param_groups[0]
-        plain = not (
+        return not (
             group["amsgrad"]
             or group["maximize"]
             or group["weight_decay"]
@@ -85,9 +86,16 @@ class FusedAdam(th.optim.Adam):
             or group.get("decoupled_weight_decay", False)
             or isinstance(group["betas"][0], th.Tensor)
             or isinstance(group["betas"][1], th.Tensor)
+            or getattr(self, "grad_scale", None) is not None  # a GradScaler's
+            or getattr(self, "found_inf", None) is not None
         )
-        params = list(group["params"])
-        if not plain or len({(p.device, p.dtype) for p in params}) != 1:
+
+    def _gather(self) -> _Lists | None:
+        """The lists for the kernel, or ``None`` where this configuration needs ``Adam.step``."""
+        if not self._plain():
+            return None
+        params = list(self.param_groups[0]["params"])
+        if len({(p.device, p.dtype) for p in params}) != 1:
             return None
         states = [self.state.get(p, {}) for p in params]
         if not all("exp_avg" in s for s in states):  # a parameter that has never had a gradient
@@ -98,3 +106,9 @@ class FusedAdam(th.optim.Adam):
             [s["exp_avg_sq"] for s in states],
             [s["step"] for s in states],
         )
+
+
+def _adam_step(optimizer: FusedAdam, closure: Callable[[], float] | None) -> float | None:
+    """``Adam.step`` itself, without the hooks wrapper torch puts on it (``FusedAdam.step``'s runs them)."""
+    step = th.optim.Adam.step
+    return (step.__wrapped__ if getattr(step, "hooked", False) else step)(optimizer, closure)
