@@ -200,13 +200,13 @@ class BatchedMLP(nn.Module):
 
     def per_model_grad_norm_clip_(self, max_norm: float) -> None:
         """Clip each model's gradient to L2 norm ``max_norm`` separately (as a per-agent optimiser would)."""
-        grads = [p.grad for p in self.parameters() if p.grad is not None]
+        params = [w for w, _ in self._layers] + [b for _, b in self._layers]  # self.parameters()' order
+        grads = [p.grad for p in params if p.grad is not None]
         if not grads:
             return
-        sq = sum(g.pow(2).reshape(self.n_models, -1).sum(dim=1) for g in grads)
+        sq = sum(g.view(self.n_models, -1).sum(dim=1) for g in th._foreach_pow(grads, 2))
         scale = (max_norm / (sq.sqrt() + 1e-6)).clamp(max=1.0)
-        for g in grads:
-            g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+        th._foreach_mul_(grads, [scale.view(-1, *([1] * (g.dim() - 1))) for g in grads])
 
 
 class GroupedMLP(BatchedMLP):
