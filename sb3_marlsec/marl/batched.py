@@ -24,6 +24,17 @@ import torch as th
 from torch import nn
 
 
+def _network_input(
+    x: th.Tensor, input_relu: bool, delta: th.Tensor | None, delta_weight: th.Tensor | None
+) -> th.Tensor:
+    """The first layer's input: ``x`` (``+ delta @ delta_weight``, summed in ``x``'s memory), ReLU'd if asked
+    (in place on that sum, which is this call's own; a new tensor for the caller's ``x``)."""
+    if delta is None:
+        return th.relu(x) if input_relu else x
+    h = x.baddbmm_(delta, delta_weight)
+    return h.relu_() if input_relu else h
+
+
 class _BatchedMLPFunction(th.autograd.Function):
     """``[relu] -> (baddbmm, relu)* -> baddbmm`` over stacked per-model weights, with a hand-written backward.
 
@@ -47,12 +58,7 @@ class _BatchedMLPFunction(th.autograd.Function):
         *params: th.Tensor,
     ) -> th.Tensor:
         n_layers = len(params) // 2
-        if delta is not None:  # x + delta @ delta_weight, in x's memory (x is the caller's, given up)
-            h = x.baddbmm_(delta, delta_weight)
-            if input_relu:
-                h.relu_()
-        else:
-            h = th.relu(x) if input_relu else x
+        h = _network_input(x, input_relu, delta, delta_weight)
         inputs = [h]  # each layer's input (after its ReLU), for the weight gradients and ReLU masks
         for layer in range(n_layers):
             h = th.baddbmm(params[2 * layer + 1], h, params[2 * layer])
@@ -127,6 +133,7 @@ class BatchedMLP(nn.Module):
         # costs tens of microseconds a call (a team's act is three tiny layers). The same Parameter objects,
         # so ``load_state_dict`` (in place) and ``requires_grad_`` reach them.
         self._layers = tuple(zip(self.weights, self.biases, strict=True))
+        self._params = (*self.weights, *self.biases)  # self.parameters()' order, without its module walk
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         """``x``: ``[n_models, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all models)."""
@@ -181,17 +188,12 @@ class BatchedMLP(nn.Module):
         params = [t for layer in layers for t in layer]
         if th.is_grad_enabled() and (
             x.requires_grad
-            or any(t is not None and t.requires_grad for t in delta)
+            or (delta[0] is not None and (delta[0].requires_grad or delta[1].requires_grad))
             or any(p.requires_grad for p in params)
         ):
             return _BatchedMLPFunction.apply(x, input_relu, *delta, *params)
         # no graph to build (a team's act, targets): the same operations, every ReLU in place
-        if delta[0] is not None:
-            h = x.baddbmm_(*delta)
-            if input_relu:
-                h.relu_()
-        else:
-            h = th.relu(x) if input_relu else x
+        h = _network_input(x, input_relu, *delta)
         for i, (weight, bias) in enumerate(layers):
             h = th.baddbmm(bias, h, weight)
             if i < len(layers) - 1:
@@ -200,8 +202,7 @@ class BatchedMLP(nn.Module):
 
     def per_model_grad_norm_clip_(self, max_norm: float) -> None:
         """Clip each model's gradient to L2 norm ``max_norm`` separately (as a per-agent optimiser would)."""
-        params = [w for w, _ in self._layers] + [b for _, b in self._layers]  # self.parameters()' order
-        grads = [p.grad for p in params if p.grad is not None]
+        grads = [p.grad for p in self._params if p.grad is not None]
         if not grads:
             return
         sq = sum(g.view(self.n_models, -1).sum(dim=1) for g in th._foreach_pow(grads, 2))
