@@ -104,3 +104,17 @@ def test_fused_adam_hooks_once_and_copies():
     clone = copy.deepcopy(ours)  # Optimizer pickles only its state: the copy rebuilds its lists
     assert clone._lists is None
     clone.step()
+
+
+def test_zero_grad_is_torchs():
+    """``set_to_none`` (the default) drops every gradient; ``set_to_none=False`` zeroes them in place."""
+    net, twin, ours, theirs = _pair()
+    for model, opt in ((net, ours), (twin, theirs)):
+        model(th.randn(3, 4, 7)).sum().backward()
+        opt.step()
+        model(th.randn(3, 4, 7)).sum().backward()
+        kept = [p.grad for p in model.parameters()]
+        opt.zero_grad(set_to_none=False)
+        assert all(p.grad is g and not p.grad.any() for p, g in zip(model.parameters(), kept, strict=True))
+        opt.zero_grad()
+        assert all(p.grad is None for p in model.parameters())

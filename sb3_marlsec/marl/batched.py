@@ -205,9 +205,12 @@ class BatchedMLP(nn.Module):
         grads = [p.grad for p in self._params if p.grad is not None]
         if not grads:
             return
-        sq = sum(g.view(self.n_models, -1).sum(dim=1) for g in th._foreach_pow(grads, 2))
-        scale = (max_norm / (sq.sqrt() + 1e-6)).clamp(max=1.0)
-        th._foreach_mul_(grads, [scale.view(-1, *([1] * (g.dim() - 1))) for g in grads])
+        squares = th._foreach_pow(grads, 2)  # every gradient is [n_models, rows, cols], contiguous
+        sq = squares[0].sum(dim=(1, 2))
+        for square in squares[1:]:
+            sq.add_(square.sum(dim=(1, 2)))
+        scale = (max_norm / (sq.sqrt() + 1e-6)).clamp(max=1.0).view(-1, 1, 1)
+        th._foreach_mul_(grads, [scale] * len(grads))
 
 
 class GroupedMLP(BatchedMLP):

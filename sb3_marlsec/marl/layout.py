@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from torch.autograd.function import once_differentiable
 
 #: MPE's movement choices: no-op, -x, +x, -y, +y.
 MOVE_DIM = 5
@@ -131,9 +132,55 @@ def _torch_softmax(x: th.Tensor) -> th.Tensor:
 
 def _softmax(x: th.Tensor) -> th.Tensor:
     """Softmax over the last dimension, written out: on CPU ``torch.softmax`` over 5 logits is about 2x slower
-    (forward and backward) than these three vectorised ops, and it runs twice in every MADDPG update."""
+    (forward and backward) than these three vectorised ops, and it runs twice in every MADDPG update. Up to
+    :data:`_SHORT` entries: :class:`_ShortSoftmax` (the same numbers, about 1.3x faster again)."""
+    if x.shape[-1] <= _SHORT:
+        return _ShortSoftmax.apply(x)
     e = (x - x.amax(dim=-1, keepdim=True).detach()).exp()
     return e / e.sum(dim=-1, keepdim=True)
+
+
+#: The longest last dimension :class:`_ShortSoftmax` takes (where :func:`_last_dim_sum` is torch's order).
+_SHORT = 5
+
+
+def _last_dim_sum(rows: tuple[th.Tensor, ...]) -> th.Tensor:
+    """``torch.sum`` over a short contiguous last dimension, from its entries ``rows`` (each a whole tensor):
+    torch's CPU kernel keeps four running sums (entry k goes to sum k % 4) and then adds them in order, so
+    this is bit for bit ``sum(-1)`` for up to :data:`_SHORT` entries (``tests/test_maddpg.py``)."""
+    acc = list(rows[:4])
+    for k in range(4, len(rows)):
+        acc[k % 4] = acc[k % 4] + rows[k]
+    total = acc[0]
+    for part in acc[1:]:
+        total = total + part
+    return total
+
+
+class _ShortSoftmax(th.autograd.Function):
+    """The written-out softmax ``e / e.sum(-1)``, ``e = exp(x - max x)``, over a short last dimension,
+    computed with the entries as the leading dimension: over 5 logits every op in the last-dimension layout
+    broadcasts across rows of 5 (slow on CPU), while over whole ``[K, ...]`` rows it is plain vectorised
+    arithmetic. The forward and the backward repeat autograd's formulas for that graph (``exp``: ``g e``;
+    ``a / b``: ``g / b`` and ``-g (a / b) / b`` summed over the broadcast entries) in the same order, so
+    values and gradients are bit for bit the autograd graph's (``tests/test_maddpg.py``)."""
+
+    @staticmethod
+    def forward(ctx: Any, x: th.Tensor) -> th.Tensor:
+        xt = x.movedim(-1, 0).contiguous()  # [K, ...]
+        et = (xt - xt.amax(dim=0)).exp_()
+        total = _last_dim_sum(et.unbind(0))
+        yt = et / total
+        ctx.save_for_backward(et, total, yt)
+        return yt.movedim(0, -1).contiguous()
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx: Any, grad: th.Tensor) -> th.Tensor:
+        et, total, yt = ctx.saved_tensors
+        gt = grad.movedim(-1, 0).contiguous()
+        grad_total = _last_dim_sum(((-gt) * (yt / total)).unbind(0))
+        return ((gt / total + grad_total) * et).movedim(0, -1).contiguous()
 
 
 def gumbel_softmax(

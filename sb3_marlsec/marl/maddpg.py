@@ -214,6 +214,8 @@ class MADDPG:
         self.act_mask = th.zeros(lay.n_agents, 1, lay.max_act, dtype=th.bool)
         for a, d in enumerate(lay.act_dims):
             self.act_mask[a, 0, :d] = True
+        self._act_counts = self.act_mask.sum(-1)  # [A, 1]: each agent's real action entries
+        self._act_padded = not bool(self.act_mask.all())
         # Row of the critic's first weight matrix that multiplies entry k of agent i's own action (padded
         # entries point at row 0; they always meet a zero action difference).
         # With shared parameters every agent's critic input starts with its own observation and action.
@@ -443,10 +445,10 @@ class MADDPG:
 
         critic_in = self._critic_input(batch.obs, batch.actions)  # [B, critic_dim] (shared: [A, B, ...])
         # agents (and twin critics) are independent: a sum of MSEs
-        critic_loss = sum(
-            self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
-            for critic, _ in self.critics
-        )
+        critic_loss = None
+        for critic, _ in self.critics:
+            loss = self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
+            critic_loss = loss if critic_loss is None else critic_loss + loss
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         for critic, _ in self.critics:
@@ -463,22 +465,26 @@ class MADDPG:
         # (a_i - a_i^buffer) times the rows of agent i's action: only those rows meet the actor's gradient.
         logits = self.actor(obs_t)  # [A, B, max_act]
         own = gumbel_softmax(logits, self.masks, self.generator, fast=True)  # [A, B, max_act]
-        self.critic.requires_grad_(False)  # the actor loss needs no critic weight gradients
+        critic_params = self.critic._params
+        for p in critic_params:  # the actor loss needs no critic weight gradients
+            p.requires_grad_(False)
         base = self.critic.first(critic_in)  # [A, B, hidden], with the just-updated critic; no graph to build
         own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
         delta = own - batch.actions.transpose(0, 1)
         q_pi = self.critic.tail(base, delta, own_weights).squeeze(-1)  # base is this step's own (overwritten)
-        reg = th.where(self.act_mask, logits, 0.0).pow(2).sum(-1) / self.act_mask.sum(-1)
+        real = th.where(self.act_mask, logits, 0.0) if self._act_padded else logits  # padded logits: 0
+        reg = real.pow(2).sum(-1) / self._act_counts
         actor_loss = self._over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
         self.actor_opt.step()
-        self.critic.requires_grad_(True)
+        for p in critic_params:
+            p.requires_grad_(True)
 
         with th.no_grad():
             for net, tgt in [(self.actor, self.actor_target), *self.critics]:  # Polyak: one call per pair
-                th._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), cfg.tau)
+                th._foreach_lerp_(tgt._params, net._params, cfg.tau)
         self.last_losses = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
         return self.last_losses
 

@@ -72,6 +72,16 @@ class FusedAdam(th.optim.Adam):
         )
         return None
 
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        """``Optimizer.zero_grad``; with ``set_to_none`` (the default) each ``grad`` is set to ``None``
+        directly, without torch's per-call profiler record and per-device grouping."""
+        if not set_to_none:
+            super().zero_grad(set_to_none)
+            return
+        for group in self.param_groups:
+            for p in group["params"]:
+                p.grad = None
+
     def _plain(self) -> bool:
         """One group with the options the kernel call above passes (checked every step: they may change)."""
         if len(self.param_groups) != 1:
