@@ -134,7 +134,7 @@ def _softmax(x: th.Tensor) -> th.Tensor:
     """Softmax over the last dimension, written out: on CPU ``torch.softmax`` over 5 logits is about 2x slower
     (forward and backward) than these three vectorised ops, and it runs twice in every MADDPG update. Up to
     :data:`_SHORT` entries: :class:`_ShortSoftmax` (the same numbers, about 1.3x faster again)."""
-    if x.shape[-1] <= _SHORT:
+    if 0 < x.shape[-1] <= _SHORT:
         return _ShortSoftmax.apply(x)
     e = (x - x.amax(dim=-1, keepdim=True).detach()).exp()
     return e / e.sum(dim=-1, keepdim=True)
