@@ -164,38 +164,53 @@ def test_batched_mlp_function_is_bit_for_bit_autograd(hidden, shared_input, out_
 
 
 def test_per_agent_gradient_clipping():
+    th.manual_seed(0)
     net = BatchedMLP(2, 3, [4], 1)
     (net(th.randn(2, 5, 3)) * th.tensor([100.0, 0.01]).view(2, 1, 1)).sum().backward()
-    grads = [p.grad.clone() for p in net.parameters()]
     net.per_model_grad_norm_clip_(0.5)
     norms = [sum(p.grad[i].pow(2).sum() for p in net.parameters()).sqrt().item() for i in range(2)]
     assert norms[0] == pytest.approx(0.5, rel=1e-4) and norms[1] < 0.5
-    # bit for bit the per-model sum of squares in parameters() order (a reordered sum changes MADDPG's runs)
-    sq = sum(g.pow(2).view(2, -1).sum(dim=1) for g in grads)
+    # bit for bit the per-model sum of squares in parameters() order (a reordered sum changes MADDPG's
+    # runs), on a net whose every model is clipped
+    net = BatchedMLP(8, 6, [32, 32], 1)
+    (net(th.randn(8, 64, 6)) * 100).sum().backward()
+    grads = [p.grad.clone() for p in net.parameters()]
+    net.per_model_grad_norm_clip_(0.5)
+    sq = sum(g.pow(2).view(8, -1).sum(dim=1) for g in grads)
     scale = (0.5 / (sq.sqrt() + 1e-6)).clamp(max=1.0)
-    clipped = [g * scale.view(2, 1, 1) for g in grads]
+    assert bool((scale < 1).all())
+    clipped = [g * scale.view(8, 1, 1) for g in grads]
     assert all(th.equal(p.grad, g) for p, g in zip(net.parameters(), clipped, strict=True))
 
 
-@pytest.mark.parametrize("k", [1, 2, 3, 5])
-def test_short_softmax_is_the_written_out_graph_bit_for_bit(k):
+@pytest.mark.parametrize("dtype", [th.float32, th.float64])
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
+def test_short_softmax_is_the_written_out_graph_bit_for_bit(k, dtype):
     """The fast softmax over up to 5 entries (MADDPG's updates) gives autograd's numbers for the written-out
-    ``exp(x - max) / sum``, values and gradients, also with a masked (``finfo.min``) entry."""
+    ``exp(x - max) / sum``, values and gradients, also with a masked (``finfo.min``) entry, a transposed
+    upstream gradient and a transposed input (which takes the written-out path)."""
     gen = th.Generator().manual_seed(k)
+
+    def written_out(x):
+        e = (x - x.amax(dim=-1, keepdim=True).detach()).exp()
+        return e / e.sum(dim=-1, keepdim=True)
+
     for shape in [(3, 1024, k), (2, 7, k), (1, 1, k)]:
-        x = (th.randn(shape, generator=gen) * 4).requires_grad_()
+        x = (th.randn(shape, generator=gen, dtype=dtype) * 4).requires_grad_()
         if k > 1:
             with th.no_grad():
-                x[0, :, -1] = th.finfo(th.float32).min
-        upstream = th.randn(shape, generator=gen)
-        e = (x - x.amax(dim=-1, keepdim=True).detach()).exp()
-        want = e / e.sum(dim=-1, keepdim=True)
-        got = layout_mod._softmax(x)
+                x[0, :, -1] = th.finfo(dtype).min
+        got, want = layout_mod._softmax(x), written_out(x)
         assert th.equal(got, want)
-        assert th.equal(th.autograd.grad(got, x, upstream)[0], th.autograd.grad(want, x, upstream)[0])
-    with pytest.raises(RuntimeError):  # first-order only: no silently wrong second derivative
-        (g,) = th.autograd.grad(layout_mod._softmax(x).pow(2).sum(), x, create_graph=True)
-        g.sum().backward()
+        upstream = th.randn(shape, generator=gen, dtype=dtype)
+        flipped = th.randn(shape[::-1], generator=gen, dtype=dtype).permute(2, 1, 0)  # not contiguous
+        for up in (upstream, flipped):
+            (ours,) = th.autograd.grad(got, x, up, retain_graph=True)
+            assert th.equal(ours, th.autograd.grad(want, x, up, retain_graph=True)[0])
+        xt = x.detach().transpose(0, 1).requires_grad_()
+        assert th.equal(layout_mod._softmax(xt), written_out(xt))
+    with pytest.raises(RuntimeError, match="first-order only"):  # not a silently dropped second derivative
+        th.autograd.grad(layout_mod._softmax(x).sum(), x, create_graph=True)
 
 
 def test_segments_and_padding():

@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from torch.autograd.function import once_differentiable
 
 #: MPE's movement choices: no-op, -x, +x, -y, +y.
 MOVE_DIM = 5
@@ -130,27 +129,34 @@ def _torch_softmax(x: th.Tensor) -> th.Tensor:
     return th.softmax(x, dim=-1)
 
 
+#: The longest last dimension :class:`_ShortSoftmax` takes (where :func:`_last_dim_sum` is torch's order).
+_SHORT = 5
+#: Dtypes that torch's CPU sum accumulates in themselves (half types accumulate in float32, rounding once).
+_EXACT_DTYPES = (th.float32, th.float64)
+
+
 def _softmax(x: th.Tensor) -> th.Tensor:
     """Softmax over the last dimension, written out: on CPU ``torch.softmax`` over 5 logits is about 2x slower
-    (forward and backward) than these three vectorised ops, and it runs twice in every MADDPG update. Up to
-    :data:`_SHORT` entries: :class:`_ShortSoftmax` (the same numbers, about 1.3x faster again)."""
-    if 0 < x.shape[-1] <= _SHORT:
+    (forward and backward) than these three vectorised ops, and it runs twice in every MADDPG update. A
+    contiguous float32/float64 input with up to :data:`_SHORT` entries goes through :class:`_ShortSoftmax`
+    (the same numbers, about 1.3x faster again)."""
+    if x.dim() > 0 and 0 < x.shape[-1] <= _SHORT and x.dtype in _EXACT_DTYPES and x.is_contiguous():
         return _ShortSoftmax.apply(x)
     e = (x - x.amax(dim=-1, keepdim=True).detach()).exp()
     return e / e.sum(dim=-1, keepdim=True)
 
 
-#: The longest last dimension :class:`_ShortSoftmax` takes (where :func:`_last_dim_sum` is torch's order).
-_SHORT = 5
-
-
 def _last_dim_sum(rows: tuple[th.Tensor, ...]) -> th.Tensor:
-    """``torch.sum`` over a short contiguous last dimension, from its entries ``rows`` (each a whole tensor):
-    torch's CPU kernel keeps four running sums (entry k goes to sum k % 4) and then adds them in order, so
-    this is bit for bit ``sum(-1)`` for up to :data:`_SHORT` entries (``tests/test_maddpg.py``)."""
+    """``torch.sum(-1)`` over a contiguous last dimension of 1 to :data:`_SHORT` entries, from the entries
+    ``rows`` (each a whole tensor). Shorter than one vector, torch's CPU kernel (``row_sum`` in
+    ``aten/src/ATen/native/cpu/SumKernel.cpp``) starts four running sums with entries 0-3, adds a fifth to the
+    first, then adds the four in order; this repeats it (bit for bit, ``tests/test_maddpg.py``; 6-8 entries
+    take another order)."""
+    if not 0 < len(rows) <= _SHORT:
+        raise ValueError(f"_last_dim_sum takes 1 to {_SHORT} entries, got {len(rows)}")
     acc = list(rows[:4])
-    for k in range(4, len(rows)):
-        acc[k % 4] = acc[k % 4] + rows[k]
+    if len(rows) == 5:
+        acc[0] = acc[0] + rows[4]
     total = acc[0]
     for part in acc[1:]:
         total = total + part
@@ -163,7 +169,9 @@ class _ShortSoftmax(th.autograd.Function):
     broadcasts across rows of 5 (slow on CPU), while over whole ``[K, ...]`` rows it is plain vectorised
     arithmetic. The forward and the backward repeat autograd's formulas for that graph (``exp``: ``g e``;
     ``a / b``: ``g / b`` and ``-g (a / b) / b`` summed over the broadcast entries) in the same order, so
-    values and gradients are bit for bit the autograd graph's (``tests/test_maddpg.py``)."""
+    values and gradients are bit for bit the autograd graph's (``tests/test_maddpg.py``): for a contiguous
+    input (:func:`_softmax` checks); an upstream gradient in another layout takes autograd's own formulas
+    in the input's layout. First-order only: a backward that builds a graph raises."""
 
     @staticmethod
     def forward(ctx: Any, x: th.Tensor) -> th.Tensor:
@@ -175,9 +183,13 @@ class _ShortSoftmax(th.autograd.Function):
         return yt.movedim(0, -1).contiguous()
 
     @staticmethod
-    @once_differentiable
     def backward(ctx: Any, grad: th.Tensor) -> th.Tensor:
+        if th.is_grad_enabled():  # create_graph=True: the saved tensors carry no graph back to x
+            raise RuntimeError("the fast softmax's backward is first-order only: no create_graph=True")
         et, total, yt = ctx.saved_tensors
+        if not grad.is_contiguous():  # autograd's own ops on the [..., K] tensors it would have saved
+            e, y, s = et.movedim(0, -1).contiguous(), yt.movedim(0, -1).contiguous(), total.unsqueeze(-1)
+            return (grad / s + (-grad * (y / s)).sum(dim=-1, keepdim=True)) * e
         gt = grad.movedim(-1, 0).contiguous()
         grad_total = _last_dim_sum(((-gt) * (yt / total)).unbind(0))
         return ((gt / total + grad_total) * et).movedim(0, -1).contiguous()

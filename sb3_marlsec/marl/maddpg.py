@@ -445,10 +445,13 @@ class MADDPG:
 
         critic_in = self._critic_input(batch.obs, batch.actions)  # [B, critic_dim] (shared: [A, B, ...])
         # agents (and twin critics) are independent: a sum of MSEs
-        critic_loss = None
-        for critic, _ in self.critics:
-            loss = self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
-            critic_loss = loss if critic_loss is None else critic_loss + loss
+        critic_losses = [
+            self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
+            for critic, _ in self.critics
+        ]
+        critic_loss = critic_losses[0]
+        for loss in critic_losses[1:]:
+            critic_loss = critic_loss + loss
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         for critic, _ in self.critics:
@@ -468,19 +471,21 @@ class MADDPG:
         critic_params = self.critic._params
         for p in critic_params:  # the actor loss needs no critic weight gradients
             p.requires_grad_(False)
-        base = self.critic.first(critic_in)  # [A, B, hidden], with the just-updated critic; no graph to build
-        own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
-        delta = own - batch.actions.transpose(0, 1)
-        q_pi = self.critic.tail(base, delta, own_weights).squeeze(-1)  # base is this step's own (overwritten)
-        real = th.where(self.act_mask, logits, 0.0) if self._act_padded else logits  # padded logits: 0
-        reg = real.pow(2).sum(-1) / self._act_counts
-        actor_loss = self._over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
-        self.actor_opt.step()
-        for p in critic_params:
-            p.requires_grad_(True)
+        try:
+            base = self.critic.first(critic_in)  # [A, B, hidden], the just-updated critic; no graph to build
+            own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
+            delta = own - batch.actions.transpose(0, 1)
+            q_pi = self.critic.tail(base, delta, own_weights).squeeze(-1)  # base is overwritten (its own)
+            real = th.where(self.act_mask, logits, 0.0) if self._act_padded else logits  # padded logits: 0
+            reg = real.pow(2).sum(-1) / self._act_counts
+            actor_loss = self._over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
+            self.actor_opt.step()
+        finally:  # an interrupted update (an error, Ctrl-C) must not leave the critic frozen
+            for p in critic_params:
+                p.requires_grad_(True)
 
         with th.no_grad():
             for net, tgt in [(self.actor, self.actor_target), *self.critics]:  # Polyak: one call per pair

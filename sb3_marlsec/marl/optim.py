@@ -74,7 +74,7 @@ class FusedAdam(th.optim.Adam):
 
     def zero_grad(self, set_to_none: bool = True) -> None:
         """``Optimizer.zero_grad``; with ``set_to_none`` (the default) each ``grad`` is set to ``None``
-        directly, without torch's per-call profiler record and per-device grouping."""
+        directly, without torch's per-call profiler record."""
         if not set_to_none:
             super().zero_grad(set_to_none)
             return
