@@ -15,8 +15,10 @@ arithmetic, so those buffers were a large part of it (``benchmarks/maddpg_speed.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
+import operator
 from collections.abc import Sequence
 from typing import Any
 
@@ -205,10 +207,8 @@ class BatchedMLP(nn.Module):
         grads = [p.grad for p in self._params if p.grad is not None]
         if not grads:
             return
-        squares = th._foreach_pow(grads, 2)  # every gradient is [n_models, rows, cols], contiguous
-        sq = squares[0].sum(dim=(1, 2))
-        for square in squares[1:]:
-            sq.add_(square.sum(dim=(1, 2)))
+        # every gradient is [n_models, rows, cols]; summed in parameters()' order (the bits depend on it)
+        sq = functools.reduce(operator.add, (s.sum(dim=(1, 2)) for s in th._foreach_pow(grads, 2)))
         scale = (max_norm / (sq.sqrt() + 1e-6)).clamp(max=1.0).view(-1, 1, 1)
         th._foreach_mul_(grads, [scale] * len(grads))
 

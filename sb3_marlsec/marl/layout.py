@@ -8,6 +8,8 @@ message; each segment gets its own softmax.
 
 from __future__ import annotations
 
+import functools
+import operator
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -157,10 +159,7 @@ def _last_dim_sum(rows: tuple[th.Tensor, ...]) -> th.Tensor:
     acc = list(rows[:4])
     if len(rows) == 5:
         acc[0] = acc[0] + rows[4]
-    total = acc[0]
-    for part in acc[1:]:
-        total = total + part
-    return total
+    return functools.reduce(operator.add, acc)
 
 
 class _ShortSoftmax(th.autograd.Function):

@@ -14,7 +14,9 @@ Seeds: training episodes use env seeds ``TRAIN_SEED_BASE * (seed + 1) + episode`
 
 from __future__ import annotations
 
+import functools
 import io
+import operator
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -445,13 +447,13 @@ class MADDPG:
 
         critic_in = self._critic_input(batch.obs, batch.actions)  # [B, critic_dim] (shared: [A, B, ...])
         # agents (and twin critics) are independent: a sum of MSEs
-        critic_losses = [
-            self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
-            for critic, _ in self.critics
-        ]
-        critic_loss = critic_losses[0]
-        for loss in critic_losses[1:]:
-            critic_loss = critic_loss + loss
+        critic_loss = functools.reduce(
+            operator.add,
+            (
+                self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
+                for critic, _ in self.critics
+            ),
+        )
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         for critic, _ in self.critics:

@@ -45,7 +45,8 @@ class FusedAdam(th.optim.Adam):
     @th.no_grad()
     def step(self, closure: Callable[[], float] | None = None) -> float | None:  # type: ignore[override]
         lists = self._lists
-        if closure is not None or lists is None or not self._plain() or any(p.grad is None for p in lists[0]):
+        grads = None if lists is None else [p.grad for p in lists[0]]
+        if closure is not None or grads is None or not self._plain() or any(g is None for g in grads):
             loss = _adam_step(self, closure)
             self._lists = self._gather()
             return loss
@@ -55,7 +56,7 @@ class FusedAdam(th.optim.Adam):
         th._foreach_add_(steps, 1)  # what Adam's fused path does, in its order
         th._fused_adam_(
             params,
-            [p.grad for p in params],
+            grads,
             exp_avgs,
             exp_avg_sqs,
             [],
