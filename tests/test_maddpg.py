@@ -48,6 +48,19 @@ def test_same_seed_same_curve_and_resume_is_exact(tmp_path):
     assert not np.array_equal(straight.episode_returns, other.episode_returns)
 
 
+@pytest.mark.parametrize("shared", [False, True])
+def test_team_and_checkpoint_team_leave_torchs_global_random_stream_alone(tmp_path, shared):
+    algo = tiny(share_parameters=shared)
+    path = algo.save(tmp_path / "ckpt.pt", include_buffer=False)
+    th.manual_seed(5)
+    expected = th.rand(3)
+    th.manual_seed(5)
+    team, from_checkpoint = algo.team, MADDPG.team_from_checkpoint(path)
+    assert th.equal(th.rand(3), expected)
+    for key, value in team.parameters().items():
+        np.testing.assert_array_equal(value, from_checkpoint.parameters()[key])
+
+
 def test_team_save_load_identical_actions_and_frozen(tmp_path):
     algo = tiny().learn(200)
     team = algo.team

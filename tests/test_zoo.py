@@ -94,6 +94,20 @@ def test_zoo_team_round_trips_through_team_load():
     assert np.isclose(sum(team.action_probs(obs)["agent_0"]), 1.0)
 
 
+@pytest.mark.parametrize(
+    "entry_id", ["maddpg/simple_spread_v3", "maddpg/simple_adversary_v3", "qmix/smax_3m"]
+)
+def test_loading_a_team_leaves_torchs_global_random_stream_alone(entry_id):
+    # the networks built to receive the saved weights must not draw from the caller's generator
+    th = pytest.importorskip("torch")
+    th.manual_seed(123)
+    expected = th.rand(4)
+    th.manual_seed(123)
+    team = zoo.load_team_id(entry_id)
+    assert th.equal(th.rand(4), expected)
+    assert team.source == f"zoo:{entry_id}"
+
+
 def test_an_attack_on_a_loaded_zoo_team_remembers_its_id(tmp_path):
     """API.md's ``attack.save(p); type(attack).load(p)`` for an attack made against ``zoo.load_team(...)``
     (it used to need ``team=`` again: a Team object left no reference to save)."""

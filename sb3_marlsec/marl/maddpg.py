@@ -35,6 +35,7 @@ from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
 from sb3_marlsec.marl.optim import FusedAdam
 from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.teams.base import overwritten_init
 from sb3_marlsec.teams.maddpg import MADDPGTeam
 
 TRAIN_SEED_BASE = 10_000_000
@@ -324,8 +325,10 @@ class MADDPG:
         """The current actors (or with ``team_from_target`` the target actors) as a frozen
         :class:`~sb3_marlsec.teams.maddpg.MADDPGTeam` (a copy)."""
         actor = self.actor_target if self.config.team_from_target else self.actor
+        with overwritten_init():  # GroupedMLP.unshared builds a BatchedMLP
+            unshared = actor.unshared()
         return MADDPGTeam(
-            actor.unshared(),
+            unshared,
             self.layout,
             action_spaces=self.action_spaces,
             observation_spaces=self.observation_spaces,
@@ -554,16 +557,18 @@ class MADDPG:
         action_spaces = {a: probe.action_space(a) for a in agents}
         observation_spaces = {a: probe.observation_space(a) for a in agents}
         layout = AgentLayout.from_spaces(observation_spaces, action_spaces)
-        actor = _mlp(
-            kind_groups(layout.agents),
-            config.share_parameters,
-            layout.max_obs,
-            config.net_arch,
-            layout.max_act,
-        )
-        actor.load_state_dict(state["actor_target" if config.team_from_target else "actor"])
+        with overwritten_init():
+            actor = _mlp(
+                kind_groups(layout.agents),
+                config.share_parameters,
+                layout.max_obs,
+                config.net_arch,
+                layout.max_act,
+            )
+            actor.load_state_dict(state["actor_target" if config.team_from_target else "actor"])
+            actor = actor.unshared()
         team = MADDPGTeam(
-            actor.unshared(),
+            actor,
             layout,
             action_spaces=action_spaces,
             observation_spaces=observation_spaces,

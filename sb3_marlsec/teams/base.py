@@ -7,6 +7,7 @@ turned into a ``Team`` once, where it enters (STYLE.md §2); inner code sees onl
 
 from __future__ import annotations
 
+import contextlib
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Mapping
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 
 from sb3_marlsec.serialization import (
@@ -83,6 +85,13 @@ def masked_probs(probs: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     out = np.where(allowed, np.asarray(probs, dtype=np.float64), 0.0)
     total = out.sum()
     return out / total if total > 0 else allowed / max(allowed.sum(), 1)
+
+
+def overwritten_init() -> contextlib.AbstractContextManager[Any]:
+    """Build networks whose random initialisation is thrown away (saved or copied weights replace it) without
+    drawing from torch's global generator: its state is put back on exit, so loading a team, or a trainer's
+    ``team``, leaves the caller's torch random stream where it was."""
+    return th.random.fork_rng(devices=[])
 
 
 class Team(ABC):
@@ -231,12 +240,13 @@ class Team(ABC):
         observation_spaces = (
             None if obs_meta is None else {a: space_from_json(s) for a, s in obs_meta.items()}
         )
-        team = target._from_saved(
-            meta.get("config", {}),
-            arrays,
-            action_spaces=action_spaces,
-            observation_spaces=observation_spaces,
-        )
+        with overwritten_init():
+            team = target._from_saved(
+                meta.get("config", {}),
+                arrays,
+                action_spaces=action_spaces,
+                observation_spaces=observation_spaces,
+            )
         team.set_source(path)
         return team
 

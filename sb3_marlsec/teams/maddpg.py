@@ -14,7 +14,7 @@ import torch as th
 
 from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
-from sb3_marlsec.teams.base import Team
+from sb3_marlsec.teams.base import Team, overwritten_init
 from sb3_marlsec.type_aliases import ActionDict, MaskDict, ObsDict, ProbsDict
 
 
@@ -38,7 +38,8 @@ class MADDPGTeam(Team):
             raise ValueError(f"layout agents {list(layout.agents)} differ from the spaces' {self.agents}")
         self.layout = layout
         self.hidden = tuple(int(h) for h in hidden)
-        self.actor = BatchedMLP(layout.n_agents, layout.max_obs, self.hidden, layout.max_act)
+        with overwritten_init():
+            self.actor = BatchedMLP(layout.n_agents, layout.max_obs, self.hidden, layout.max_act)
         self.actor.load_state_dict(actor.state_dict())
         self.actor.requires_grad_(False)
         self.actor.eval()

@@ -20,7 +20,7 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_marlsec.marl.qmix import RNNAgent, agent_inputs
-from sb3_marlsec.teams.base import Team
+from sb3_marlsec.teams.base import Team, overwritten_init
 from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict, ProbsDict
 
 
@@ -39,7 +39,8 @@ class QMIXTeam(Team):
         super().__init__(action_spaces=action_spaces, observation_spaces=observation_spaces)
         self.n_actions = int(next(iter(self.action_spaces.values())).n)
         self.obs_dim = int(next(iter(self.observation_spaces.values())).shape[0])
-        self.network = RNNAgent(agent.fc1.in_features, agent.hidden, self.n_actions)
+        with overwritten_init():
+            self.network = RNNAgent(agent.fc1.in_features, agent.hidden, self.n_actions)
         self.network.load_state_dict(agent.state_dict())
         self.network.requires_grad_(False)
         self.network.eval()
