@@ -16,6 +16,7 @@ import json
 import shlex
 import signal
 import sys
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -105,6 +106,12 @@ def train_team(
         run, given = saved["run"], dict(overrides or {})
         # a run saved before a hyperparameter existed trained with its default
         config = {**_config_defaults(algo), **saved["hyperparams"]}
+        if "env_kwargs" in given and (given["env_kwargs"] or {}) != (run.get("env_kwargs") or {}):
+            raise ValueError(
+                f"--resume cannot change env_kwargs (saved {run.get('env_kwargs')!r}, "
+                f"given {given['env_kwargs']!r}): the checkpoint's envs and buffer "
+                "were built with the saved ones"
+            )
         run.update({k: v for k, v in given.items() if k in RUN_KEYS})
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
@@ -149,6 +156,10 @@ def train_team(
         "checkpoint": trainer.num_timesteps // run["checkpoint_freq"],
     }
     reported = len(trainer.episode_returns)
+    evaluations = out / "evaluations.jsonl"
+    # the last evaluated step (a resumed finished run is not evaluated again); a torn last line is skipped
+    last_eval = {"timesteps": _last_evaluated(evaluations)}
+    stop: dict[str, int | None] = {"signal": None}
 
     def measure(algo_: Any) -> dict[str, Any]:
         if algo == "qmix":
@@ -168,7 +179,13 @@ def train_team(
                 "episodes": won["episodes"],
                 "seed": QMIX_VALIDATION_SEED,
             }
-        result = evaluate_team(env_name, algo_.team, n_episodes=run["eval_episodes"], seed=VALIDATION_SEED)
+        result = evaluate_team(
+            env_name,
+            algo_.team,
+            n_episodes=run["eval_episodes"],
+            seed=VALIDATION_SEED,
+            env_kwargs=run.get("env_kwargs"),
+        )
         return {
             "team_reward": result.team_reward.mean,
             "team_reward_ci": result.team_reward.half_width,
@@ -186,12 +203,13 @@ def train_team(
             "wall_time": base_wall + (time.perf_counter() - started),
             **measured,
         }
-        with open(out / "evaluations.jsonl", "a") as handle:
+        with open(evaluations, "a") as handle:
             handle.write(json.dumps(json_safe(record)) + "\n")
         if writer is not None:
             for key, number in measured.items():
                 if key not in ("episodes", "seed") and not key.endswith("_ci"):
                     writer.add_scalar(f"eval/{key}", number, algo_.num_timesteps)
+        last_eval["timesteps"] = algo_.num_timesteps
         if best is None or ((value > best["value"]) == higher_better and value != best["value"]):
             best = {"metric": metric, "value": value, **record}
             algo_.team.save(out / "best_team.npz")
@@ -207,30 +225,74 @@ def train_team(
                 writer.add_scalar(f"train/{key}", value, algo_.num_timesteps)
             reported = len(algo_.episode_returns)
         if algo_.num_timesteps // run["eval_freq"] > marks["eval"]:
+            evaluate(algo_)  # the mark moves once the evaluation is written, not before
             marks["eval"] = algo_.num_timesteps // run["eval_freq"]
-            evaluate(algo_)
         if algo_.num_timesteps // run["checkpoint_freq"] > marks["checkpoint"]:
-            marks["checkpoint"] = algo_.num_timesteps // run["checkpoint_freq"]
             algo_.save(checkpoint)
             algo_.team.save(out / "team.npz")
-        return True
+            marks["checkpoint"] = algo_.num_timesteps // run["checkpoint_freq"]
+        return stop["signal"] is None  # a requested stop ends training here, at a checkpoint boundary
+
+    def request_stop(signum: int, frame: Any) -> None:
+        if stop["signal"] is not None:  # asked twice: stop at once (the checkpoint may then fall mid-round)
+            raise KeyboardInterrupt(f"signal {signum}")
+        stop["signal"] = signum
+        print(
+            f"signal {signum}: stopping at the end of this round of episodes (again to stop at once)",
+            file=sys.stderr,
+        )
 
     base_wall, started = trainer.wall_time, time.perf_counter()
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    previous = _install_handlers(request_stop)
+    clean = False
     try:
         trainer.learn(run["n_timesteps"], progress_bar=progress_bar, callback=callback)
-        if (
-            trainer.num_timesteps % run["eval_freq"]
-            and trainer.num_timesteps > marks["eval"] * run["eval_freq"]
-        ):
-            evaluate(trainer)  # the final team, unless the last periodic evaluation just saw it
+        if stop["signal"] is None and last_eval["timesteps"] != trainer.num_timesteps:
+            evaluate(trainer)  # the final team, unless an evaluation just saw it
+        clean = True
     finally:  # interrupted or not, keep what was trained
-        signal.signal(signal.SIGTERM, previous)
+        _restore_handlers(previous)
+        if not clean:
+            print(
+                "training stopped mid-round: the checkpoint keeps it, and --resume goes on from there, "
+                "but not bit for bit as an uninterrupted run would",
+                file=sys.stderr,
+            )
         trainer.save(checkpoint)
         trainer.team.save(out / "team.npz")
         if writer is not None:
             writer.close()
+    if stop["signal"] is not None:  # stopped on request, at a round boundary: resumes exactly
+        raise KeyboardInterrupt(
+            f"signal {stop['signal']}: stopped at {trainer.num_timesteps} env steps, "
+            f"checkpointed in {str(out)!r}"
+        )
     return RunResult(out=out, num_timesteps=trainer.num_timesteps, wall_time=trainer.wall_time, best=best)
+
+
+def _last_evaluated(path: Path) -> int | None:
+    """The ``timesteps`` of the last complete record of ``evaluations.jsonl`` (None if there is none)."""
+    if not path.exists():
+        return None
+    for line in reversed(path.read_text().splitlines()):
+        try:
+            return int(json.loads(line)["timesteps"])
+        except (ValueError, KeyError, TypeError):
+            continue  # a line torn by a kill mid-write
+    return None
+
+
+def _install_handlers(handler: Any) -> dict[int, Any]:
+    """SIGTERM and Ctrl-C (SIGINT) ask training to stop at the next round boundary (main thread only:
+    elsewhere Python cannot set handlers, and the defaults stay)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {signum: signal.signal(signum, handler) for signum in (signal.SIGTERM, signal.SIGINT)}
+
+
+def _restore_handlers(previous: Mapping[int, Any]) -> None:
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
 
 
 def _config_defaults(algo: str) -> dict[str, Any]:
@@ -253,7 +315,3 @@ def _trainer_class(algo: str) -> Any:
 
         return QMIX
     return MADDPG
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")

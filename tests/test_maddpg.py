@@ -1,3 +1,7 @@
+import json
+import os
+import signal
+
 import numpy as np
 import pytest
 import torch as th
@@ -392,6 +396,60 @@ def test_interrupted_training_keeps_its_checkpoint(tmp_path, monkeypatch, capsys
         == 0
     )
     assert MADDPG.load(out / "checkpoint.pt").num_timesteps >= 400
+
+
+def test_a_signal_stops_training_at_a_round_boundary_and_resume_is_exact(tmp_path, monkeypatch, capsys):
+    # Ctrl-C or SIGTERM while an update runs: training stops at the end of that round of episodes, and the
+    # resumed run is the uninterrupted one, step for step (evaluations, returns, weights)
+    hp = [
+        f"{k}={v}" for k, v in {**TINY, "eval_freq": 100, "eval_episodes": 2, "checkpoint_freq": 1000}.items()
+    ]
+
+    def argv(out, *extra):
+        return [
+            "train-team",
+            "--algo",
+            "maddpg",
+            "--env",
+            "simple_spread_v3",
+            "--timesteps",
+            "400",
+            "--out",
+            str(out),
+            "--no-tensorboard",
+            *extra,
+        ]
+
+    assert main(argv(tmp_path / "straight", "--hp", *hp)) == 0
+    calls = {"n": 0}
+    original = MADDPG.train_step
+
+    def signal_during_the_fourth(self, batch):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self, batch)
+
+    monkeypatch.setattr(MADDPG, "train_step", signal_during_the_fourth)
+    assert main(argv(tmp_path / "stopped", "--hp", *hp)) == 130
+    assert "stopping at the end of this round" in capsys.readouterr().err
+    saved = MADDPG.load(tmp_path / "stopped" / "checkpoint.pt")
+    assert 0 < saved.num_timesteps < 400 and saved.num_timesteps % (2 * 25) == 0  # a round boundary
+    monkeypatch.setattr(MADDPG, "train_step", original)
+    assert main(argv(tmp_path / "stopped", "--resume")) == 0
+    assert main(argv(tmp_path / "stopped", "--resume")) == 0  # finished: nothing more, no second evaluation
+    straight, resumed = (MADDPG.load(tmp_path / d / "checkpoint.pt") for d in ("straight", "stopped"))
+    np.testing.assert_array_equal(straight.episode_returns, resumed.episode_returns)
+    assert straight.num_updates == resumed.num_updates
+    for key, value in straight.team.parameters().items():
+        np.testing.assert_array_equal(value, resumed.team.parameters()[key])
+
+    def evaluations(d):
+        lines = (tmp_path / d / "evaluations.jsonl").read_text().splitlines()
+        return [(r["timesteps"], r["team_reward"]) for r in map(json.loads, lines)]
+
+    assert evaluations("straight") == evaluations("stopped")
+    assert [t for t, _ in evaluations("straight")] == [100, 200, 300, 400]
 
 
 def _mlp_of(weights, biases):
