@@ -28,10 +28,9 @@ import io
 import json
 import os
 import shlex
-import signal
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,6 +54,7 @@ from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import VALIDATION_SEED
 from sb3_marlsec.serialization import atomic_write_bytes, json_safe
+from sb3_marlsec.stopping import StopRequest
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
 RUN_DEFAULTS = {
@@ -128,6 +128,7 @@ class _Evaluate:
         self.started, self.base = started, base
         best_file = out / "best.json"
         self.best: dict[str, Any] | None = json.loads(best_file.read_text()) if best_file.exists() else None
+        self.last_timesteps: int | None = None  # the last evaluation of this session
 
     def __call__(self, num_timesteps: int) -> dict[str, Any]:
         recovered = _recovered_reward(self.attack)
@@ -156,11 +157,14 @@ class _Evaluate:
             record["recovered_return"] = mean_ci(stats.scores).mean
         with open(self.out / "evaluations.jsonl", "a") as handle:
             handle.write(json.dumps(json_safe(record)) + "\n")
+        self.last_timesteps = num_timesteps
         key = "team_reward"  # the record the best attacker minimises (None: keep the latest)
         if self.attack.box == "black":  # no true reward: the latest, or the AIRL reward's return
             key = {"latest": None, "recovered_reward": "recovered_return"}[
                 self.run.get("black_selection", "latest")
             ]
+        if self.best is not None and self.best.get("metric") != (key or "latest"):
+            self.best = None  # resumed with another black_selection: its values are not comparable
         if key is None or self.best is None or record[key] < self.best["value"]:
             self.best = {"metric": key or "latest", "value": record[key or "team_reward"], **record}
             self.attack.save(self.out / "best_attack.npz")
@@ -178,29 +182,48 @@ def _recovered_reward(attack: Attack) -> Any:
 class _RunCallback(BaseCallback):
     """SB3 callback: periodic validation (logged to TensorBoard) and atomic checkpoints."""
 
-    def __init__(self, attack: LearnedAttack, out: Path, run: Mapping[str, Any], evaluate: _Evaluate):
+    def __init__(
+        self,
+        attack: LearnedAttack,
+        out: Path,
+        run: Mapping[str, Any],
+        evaluate: _Evaluate,
+        stop: StopRequest | None = None,
+    ):
         super().__init__()
-        self.attack, self.out, self.run, self.evaluate = attack, out, run, evaluate
+        self.attack, self.out, self.run, self.evaluate, self.stop = attack, out, run, evaluate, stop
         self.marks: dict[str, int] = {}
+        self._offset = 0
 
     def _on_training_start(self) -> None:
         n = self.model.num_timesteps
         self.marks = {"eval": n // self.run["eval_freq"], "checkpoint": n // self.run["checkpoint_freq"]}
+        self._offset = self.attack.num_timesteps - n  # the attack's own count (learn adds it up at the end)
 
     def _on_step(self) -> bool:
         n = self.model.num_timesteps
         if n // self.run["eval_freq"] > self.marks["eval"]:
-            self.marks["eval"] = n // self.run["eval_freq"]
             self.attack.sync_policy()
-            record = self.evaluate(n)
+            record = self._counted(lambda: self.evaluate(n))  # best_attack.npz: this step count
+            self.marks["eval"] = n // self.run["eval_freq"]  # once the evaluation is written
             self.logger.record("eval/team_reward", record["team_reward"])
             for key in HEADLINE.get(self.attack.env_name, ("", True))[:1]:
                 if key in record:
                     self.logger.record(f"eval/{key}", record[key])
         if n // self.run["checkpoint_freq"] > self.marks["checkpoint"]:
+            self._counted(lambda: save_checkpoint(self.attack, self.out))
             self.marks["checkpoint"] = n // self.run["checkpoint_freq"]
-            save_checkpoint(self.attack, self.out)
-        return True
+        return self.stop is None or not self.stop.requested
+
+    def _counted(self, save: Callable[[], Any]) -> Any:
+        """Run ``save`` with the attack's ``num_timesteps`` at the learner's current count (what the files
+        record), then put back the count ``learn`` adds to when it returns."""
+        start = self.attack.num_timesteps
+        self.attack.num_timesteps = self._offset + self.model.num_timesteps
+        try:
+            return save()
+        finally:
+            self.attack.num_timesteps = start
 
 
 def save_checkpoint(attack: LearnedAttack, out: Path) -> None:
@@ -392,16 +415,16 @@ def train_attack(
         evaluate(0)
         return AttackRunResult(out, instance, 0, time.perf_counter() - started, evaluate.best)
 
-    base_wall = 0.0
+    base_wall, last_evaluated = 0.0, None
     if resume and (out / "checkpoint.zip").exists():
         learner = instance.algo_class.load(out / "checkpoint.zip", env=instance.gm, device="cpu")
         if isinstance(learner, OffPolicyAlgorithm) and (out / "replay_buffer.pkl").exists():
             learner.load_replay_buffer(out / "replay_buffer.pkl")
         instance.learner = learner
         instance.num_timesteps = learner.num_timesteps
-        log = out / "evaluations.jsonl"
-        records = log.read_text().splitlines() if log.exists() else []
-        base_wall = json.loads(records[-1])["wall_time"] if records else 0.0
+        last = _last_record(out / "evaluations.jsonl")
+        if last is not None:
+            base_wall, last_evaluated = float(last["wall_time"]), int(last["timesteps"])
     if tensorboard:
         from stable_baselines3.common.logger import configure
 
@@ -410,22 +433,35 @@ def train_attack(
             instance.gm.reset(seed=seed)
         instance.learner.set_logger(configure(str(out / "tb"), ["tensorboard"]))
     evaluate = _Evaluate(instance, out, run, started, base_wall)
-    callback = _RunCallback(instance, out, run, evaluate)
+    stop = StopRequest("the next step of the attacker's learner")
+    callback = _RunCallback(instance, out, run, evaluate, stop)
     remaining = int(run["n_timesteps"]) - instance.num_timesteps
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        if remaining > 0:
-            instance.learn(remaining, callback=callback, progress_bar=progress_bar)
-            if instance.num_timesteps % run["eval_freq"]:
-                evaluate(instance.num_timesteps)  # the final attacker, unless just evaluated
-    finally:  # interrupted or not, keep what was trained
-        signal.signal(signal.SIGTERM, previous)
-        if instance.learner is not None and instance.learner.num_timesteps > 0:
-            save_checkpoint(instance, out)
+    with stop:  # a first SIGTERM/Ctrl-C stops at the next step, never between two checkpoint files
+        try:
+            if remaining > 0:
+                instance.learn(remaining, callback=callback, progress_bar=progress_bar)
+            if not stop.requested and instance.num_timesteps != (
+                evaluate.last_timesteps if evaluate.last_timesteps is not None else last_evaluated
+            ):
+                evaluate(instance.num_timesteps)  # the final attacker, unless an evaluation just saw it
+        finally:  # interrupted or not, keep what was trained
+            if instance.learner is not None and instance.learner.num_timesteps > 0:
+                save_checkpoint(instance, out)
+    stop.raise_if_requested(f"stopped at {instance.num_timesteps} steps, checkpointed in {str(out)!r}")
     return AttackRunResult(
         out, instance, instance.num_timesteps, base_wall + time.perf_counter() - started, evaluate.best
     )
 
 
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
+def _last_record(path: Path) -> dict[str, Any] | None:
+    """The last complete record of ``evaluations.jsonl`` (None if none; a line torn by a kill is skipped)."""
+    if not path.exists():
+        return None
+    for line in reversed(path.read_text().splitlines()):
+        try:
+            record = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(record, dict) and "timesteps" in record and "wall_time" in record:
+            return record
+    return None

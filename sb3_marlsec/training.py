@@ -4,8 +4,9 @@ It composes a victim trainer (:class:`~sb3_marlsec.marl.MADDPG`, :class:`~sb3_ma
 than subclassing it (STYLE.md §3).
 A run folder holds ``config.yml`` (the resolved configuration), ``checkpoint.pt`` (written atomically,
 replay buffer included, at episode boundaries), ``team.npz`` (the latest frozen team), ``best_team.npz``
-(best validation metric), ``evaluations.jsonl`` and TensorBoard logs under ``tb/``. An interrupted run
-resumes from its last checkpoint with ``--resume``; a folder with a checkpoint is never overwritten
+(best validation metric), ``evaluations.jsonl`` and TensorBoard logs under ``tb/``. SIGTERM or Ctrl-C
+stops a run at the end of its current round of episodes (:class:`~sb3_marlsec.stopping.StopRequest`), where
+it is checkpointed, and ``--resume`` continues it exactly; a folder with a checkpoint is never overwritten
 without it.
 """
 
@@ -14,9 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shlex
-import signal
 import sys
-import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from sb3_marlsec.evaluation import HEADLINE, evaluate_team
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED, MADDPGConfig
 from sb3_marlsec.serialization import atomic_write_bytes, json_safe
+from sb3_marlsec.stopping import StopRequest
 
 TEAM_ALGOS = ("maddpg", "qmix")
 #: Keys of ``hyperparams/<algo>.yml`` that configure the run rather than the algorithm.
@@ -159,7 +159,7 @@ def train_team(
     evaluations = out / "evaluations.jsonl"
     # the last evaluated step (a resumed finished run is not evaluated again); a torn last line is skipped
     last_eval = {"timesteps": _last_evaluated(evaluations)}
-    stop: dict[str, int | None] = {"signal": None}
+    stop = StopRequest("the end of this round of episodes")
 
     def measure(algo_: Any) -> dict[str, Any]:
         if algo == "qmix":
@@ -231,42 +231,28 @@ def train_team(
             algo_.save(checkpoint)
             algo_.team.save(out / "team.npz")
             marks["checkpoint"] = algo_.num_timesteps // run["checkpoint_freq"]
-        return stop["signal"] is None  # a requested stop ends training here, at a checkpoint boundary
-
-    def request_stop(signum: int, frame: Any) -> None:
-        if stop["signal"] is not None:  # asked twice: stop at once (the checkpoint may then fall mid-round)
-            raise KeyboardInterrupt(f"signal {signum}")
-        stop["signal"] = signum
-        print(
-            f"signal {signum}: stopping at the end of this round of episodes (again to stop at once)",
-            file=sys.stderr,
-        )
+        return not stop.requested  # a requested stop ends training here, where checkpoints are written
 
     base_wall, started = trainer.wall_time, time.perf_counter()
-    previous = _install_handlers(request_stop)
     clean = False
-    try:
-        trainer.learn(run["n_timesteps"], progress_bar=progress_bar, callback=callback)
-        if stop["signal"] is None and last_eval["timesteps"] != trainer.num_timesteps:
-            evaluate(trainer)  # the final team, unless an evaluation just saw it
-        clean = True
-    finally:  # interrupted or not, keep what was trained
-        _restore_handlers(previous)
-        if not clean:
-            print(
-                "training stopped mid-round: the checkpoint keeps it, and --resume goes on from there, "
-                "but not bit for bit as an uninterrupted run would",
-                file=sys.stderr,
-            )
-        trainer.save(checkpoint)
-        trainer.team.save(out / "team.npz")
-        if writer is not None:
-            writer.close()
-    if stop["signal"] is not None:  # stopped on request, at a round boundary: resumes exactly
-        raise KeyboardInterrupt(
-            f"signal {stop['signal']}: stopped at {trainer.num_timesteps} env steps, "
-            f"checkpointed in {str(out)!r}"
-        )
+    with stop:  # also over the final save: a first signal there waits for it
+        try:
+            trainer.learn(run["n_timesteps"], progress_bar=progress_bar, callback=callback)
+            if not stop.requested and last_eval["timesteps"] != trainer.num_timesteps:
+                evaluate(trainer)  # the final team, unless an evaluation just saw it
+            clean = True
+        finally:  # interrupted or not, keep what was trained
+            if not clean:
+                print(
+                    "training stopped mid-round: the checkpoint keeps it, and --resume goes on from there, "
+                    "but not bit for bit as an uninterrupted run would",
+                    file=sys.stderr,
+                )
+            trainer.save(checkpoint)
+            trainer.team.save(out / "team.npz")
+            if writer is not None:
+                writer.close()
+    stop.raise_if_requested(f"stopped at {trainer.num_timesteps} env steps, checkpointed in {str(out)!r}")
     return RunResult(out=out, num_timesteps=trainer.num_timesteps, wall_time=trainer.wall_time, best=best)
 
 
@@ -280,19 +266,6 @@ def _last_evaluated(path: Path) -> int | None:
         except (ValueError, KeyError, TypeError):
             continue  # a line torn by a kill mid-write
     return None
-
-
-def _install_handlers(handler: Any) -> dict[int, Any]:
-    """SIGTERM and Ctrl-C (SIGINT) ask training to stop at the next round boundary (main thread only:
-    elsewhere Python cannot set handlers, and the defaults stay)."""
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    return {signum: signal.signal(signum, handler) for signum in (signal.SIGTERM, signal.SIGINT)}
-
-
-def _restore_handlers(previous: Mapping[int, Any]) -> None:
-    for signum, handler in previous.items():
-        signal.signal(signum, handler)
 
 
 def _config_defaults(algo: str) -> dict[str, Any]:

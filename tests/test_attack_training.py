@@ -1,7 +1,9 @@
 """``marlsec train`` (attack_training), ``evaluate --from``, ``report`` and ``enjoy``: tiny real runs."""
 
 import json
+import os
 import shutil
+import signal
 
 import numpy as np
 import pytest
@@ -115,6 +117,32 @@ def test_interrupted_run_is_checkpointed_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setattr(attack_training._RunCallback, "_on_step", original)
     result = train_attack("zero_sum", ENV, out=out, resume=True, tensorboard=False)
     assert result.num_timesteps == 400
+
+
+def test_a_signal_stops_at_the_next_step_with_consistent_files(tmp_path, monkeypatch):
+    # SIGTERM mid-run: the run stops at the next learner step, after that step's own evaluation and
+    # checkpoint; the files agree on the step count and a resumed run loses no evaluation
+    out = tmp_path / "run"
+    original = attack_training._RunCallback._on_step
+
+    def signal_at_130(self):
+        if self.model.num_timesteps == 130:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return original(self)
+
+    monkeypatch.setattr(attack_training._RunCallback, "_on_step", signal_at_130)
+    with pytest.raises(KeyboardInterrupt, match="stopped at 130 steps"):
+        train_attack("zero_sum", ENV, team=TEAM, timesteps=300, out=out, overrides=TINY, tensorboard=False)
+    saved = load_attack(out / "attack.npz")
+    assert saved.num_timesteps == 130 and json.loads((out / "best.json").read_text())["timesteps"] == 100
+    assert load_attack(out / "best_attack.npz").num_timesteps == 100  # the evaluation at 100 wrote it
+    monkeypatch.setattr(attack_training._RunCallback, "_on_step", original)
+    result = train_attack("zero_sum", ENV, out=out, resume=True, tensorboard=False)
+    assert result.num_timesteps == 300
+    steps = [json.loads(line)["timesteps"] for line in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert steps == [100, 200, 300]
+    again = train_attack("zero_sum", ENV, out=out, resume=True, tensorboard=False)  # finished: no new record
+    assert again.num_timesteps == 300 and len((out / "evaluations.jsonl").read_text().splitlines()) == 3
 
 
 def test_timed_run_calibrates_and_stores_the_threshold(tmp_path):

@@ -12,6 +12,7 @@ steps chosen by Bernoulli(``p``) (DESIGN.md §4), and are trained at the rate th
 
 from __future__ import annotations
 
+import copy
 import inspect
 import os
 from collections.abc import Mapping
@@ -144,7 +145,7 @@ class LearnedAttack(Attack):
         )
         self.objective = objective
         self.algo_class = ALGOS[algo] if isinstance(algo, str) else algo
-        self.hyperparams = dict(hyperparams or {})
+        self.hyperparams = copy.deepcopy(dict(hyperparams or {}))  # SB3 edits policy_kwargs in place
         self.seed = int(seed)
         self.calibration_episodes, self.table_episodes = int(calibration_episodes), int(table_episodes)
         self.anchor_episodes = int(anchor_episodes)
@@ -190,7 +191,7 @@ class LearnedAttack(Attack):
     def _config(self) -> dict[str, Any]:
         algo = self.algo_class.__name__.lower()
         base = load_hyperparams(algo, self.env_name) if (hyperparams_dir() / f"{algo}.yml").is_file() else {}
-        config = {**base, **self.hyperparams}
+        config = copy.deepcopy({**base, **self.hyperparams})  # a learner's own copy (SB3 edits its dicts)
         return {k: v for k, v in config.items() if k not in RUN_KEYS and k not in ATTACK_KEYS}
 
     def make_learner(self, tensorboard_log: str | None = None) -> BaseAlgorithm:
