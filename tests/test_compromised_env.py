@@ -13,6 +13,7 @@ import sb3_marlsec
 from sb3_marlsec import CompromisedAgentEnv
 from sb3_marlsec.envs import ENV_NAMES, make_env
 from sb3_marlsec.envs.toy import MatchingEnv
+from sb3_marlsec.evaluation import evaluate_on_gm
 from sb3_marlsec.teams import CallableTeam, RandomTeam
 from sb3_marlsec.testing import check_compromised_env
 
@@ -92,6 +93,29 @@ def test_zero_rate_is_the_clean_team():
     for _, info in steps:
         assert not info["attacked"]
         np.testing.assert_array_equal(info["actions"]["agent_0"], info["original_action"])
+
+
+def test_evaluate_on_gm_counts_every_env_step_at_low_rates():
+    # reset plays the steps before the first attacked one, and whole episodes without one: their team
+    # reward is in reset's info, and evaluate_on_gm counts it (and those episodes, at realised rate 0)
+    env = make_env("simple_spread_v3")
+    played = []  # [team return, ended] of every env episode, read off the env itself
+    step = env.step
+
+    def recording_step(actions):
+        out = step(actions)
+        if not played or played[-1][1]:
+            played.append([0.0, False])
+        played[-1][0] += sum(float(out[1][a]) for a in env.possible_agents)
+        played[-1][1] = not env.agents
+        return out
+
+    env.step = recording_step
+    g = CompromisedAgentEnv(env, RandomTeam.from_env(env, seed=0), "agent_0", attack_rate=0.02)
+    result = evaluate_on_gm(g, lambda obs: g.action_space.sample(), n_episodes=6, seed=0)
+    assert result.episodes == len(played) > 6 and all(ended for _, ended in played)
+    assert result.team_return.mean == pytest.approx(np.mean([r for r, _ in played]))
+    assert result.realised_rate.mean < 0.045  # attacked-only episodes alone would read about 0.06
 
 
 def test_partial_rate_is_a_semi_mdp():

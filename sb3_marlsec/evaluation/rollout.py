@@ -38,14 +38,22 @@ def evaluate_on_gm(
 ) -> GmEvaluation:
     """Run ``n_episodes`` episodes of ``env`` with ``policy`` (obs -> attacker action).
 
-    Episode ``i`` is reset with ``seed + i``, so two calls with the same seed see the same episodes.
+    Reset ``i`` is seeded with ``seed + i``, so two calls with the same seed see the same episodes. Every env
+    step counts: the team reward of the steps ``reset`` plays before the first attacked one, and at a low
+    rate the episodes it plays through without an attacked step (team return as played, realised rate 0),
+    which are counted as episodes too (``episodes`` can then exceed ``n_episodes``).
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     team, attacker, rates = [], [], []
     for episode in range(n_episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        team_return = attacker_return = 0.0
+        obs, reset_info = env.reset(seed=seed + episode)
+        for idle_return in reset_info.get("idle_episodes", ()):
+            team.append(float(idle_return))
+            attacker.append(0.0)
+            rates.append(0.0)
+        team_return = float(reset_info.get("skipped_team_reward", 0.0))
+        attacker_return = 0.0
         while True:
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             team_return += info["team_reward"]
@@ -60,6 +68,6 @@ def evaluate_on_gm(
         attacker_return=mean_ci(attacker),
         realised_rate=mean_ci(rates),
         nominal_rate=env.attack_rate,
-        episodes=n_episodes,
+        episodes=len(team),
         seed=seed,
     )

@@ -9,7 +9,10 @@ At attack rate ``p < 1`` the attacker is shown only the steps it controls. On th
 own frozen policy and ``G_m`` advances internally, summing the objective over the skipped steps into the
 reward of the last attacker decision (a semi-MDP, undiscounted within a step), so the learner never sees
 an action that had no effect. At ``p = 0`` there is nothing to control: every step is shown with
-``attacked=False`` and the attacker's action is ignored (the clean baseline).
+``attacked=False`` and the attacker's action is ignored (the clean baseline). ``reset``'s info accounts for
+what it played before the first attacked step: ``skipped_steps``, ``skipped_team_reward`` (the team reward
+of this episode's steps before it) and ``idle_episodes`` (the team returns of whole episodes without an
+attacked step, played through first), so a rollout can add up every env step.
 
 Action space: a ``Box(-1, 1)``. For ``Box`` agents (MPE's ``Box(0, 1, (5,))`` movement vector) it is
 mapped affinely onto the agent's box; for ``Discrete(n)`` agents it is a vector of ``n`` logits whose
@@ -156,16 +159,24 @@ class CompromisedAgentEnv(gym.Env):
         if seed is not None:
             env_seed, team_seed, timing_seed = np.random.SeedSequence(seed).generate_state(3).tolist()
             self._timing_rng = np.random.default_rng(timing_seed)
-        skipped = 0
+        skipped, idle = 0, []
         for _ in range(MAX_IDLE_EPISODES):
             self._start_episode(env_seed, team_seed)
             env_seed = team_seed = None  # later episodes continue the streams
+            team_reward = 0.0
             while True:
                 if self._decision_step():
-                    return self._view(self._obs[self.compromised]), {"skipped_steps": skipped}
-                done = self._advance(None)[0]
+                    info = {
+                        "skipped_steps": skipped,
+                        "skipped_team_reward": team_reward,
+                        "idle_episodes": idle,
+                    }
+                    return self._view(self._obs[self.compromised]), info
+                done, transition, _ = self._advance(None)
+                team_reward += transition.team_reward
                 skipped += 1
                 if done:
+                    idle.append(team_reward)
                     break
         raise RuntimeError(
             f"{MAX_IDLE_EPISODES} episodes passed without one attacked step; "
