@@ -47,6 +47,16 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+def _seed(text: str) -> int:
+    try:
+        seed = int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {text!r}") from err
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {text!r}")
+    return seed
+
+
 def _rates(text: str) -> list[float]:
     try:
         rates = [float(x) for x in text.split(",") if x.strip()]
@@ -77,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", choices=TEAM_ALGOS, required=True)
     env_arg(p, names=ALL_ENVS)
     p.add_argument("--timesteps", type=int, help="env steps (default: n_timesteps of the YAML)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", help="run folder (default runs/<algo>/<env>/seed<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
@@ -90,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--box", choices=("white", "black"), help="white (default) or black")
     env_arg(p, names=ALL_ENVS)
     p.add_argument("--timesteps", type=int, help="G_m decisions (default: n_timesteps of the YAML)")
-    p.add_argument("--seed", type=int, help="seed of the learner and its episodes (default 0)")
+    p.add_argument("--seed", type=_seed, help="seed of the learner and its episodes (default 0)")
     p.add_argument("--rate", type=float, help="attack rate trained at / calibrated for (default 1.0)")
     p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
@@ -113,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
     p.add_argument("--episodes", type=int, default=1000, help="reconnaissance episodes to fit on")
     p.add_argument("--heldout", type=int, default=100, help="further episodes for the diagnostics")
-    p.add_argument("--seed", type=int, default=5_000_000_000, help="first reconnaissance episode's seed")
+    p.add_argument("--seed", type=_seed, default=5_000_000_000, help="first reconnaissance episode's seed")
     p.add_argument("--out", help="surrogate file (default runs/recon/<env>/<compromised>/surrogate.npz)")
     p.add_argument(
         "--airl-timesteps",
@@ -127,10 +137,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="measure attacks at several attack rates")
     env_arg(p, names=ALL_ENVS)
     p.add_argument("--attack", choices=(*ATTACK_CHOICES, "all"), default="all")
-    p.add_argument("--box", choices=("white", "black"), default="white")
+    p.add_argument(
+        "--box", choices=("white", "black"), help="white (default), or with --from the saved attack's"
+    )
     p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
     p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=int, default=4_000_000_000, help="first evaluation episode's seed")
+    p.add_argument("--seed", type=_seed, default=4_000_000_000, help="first evaluation episode's seed")
     p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
     p.add_argument("--json", metavar="F", help="also write the results as JSON")
@@ -151,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--box", default="white,black", help="white, black, or white,black (default)")
     p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
     p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=int, default=4_000_000_000, help="first evaluation episode's seed")
+    p.add_argument("--seed", type=_seed, default=4_000_000_000, help="first evaluation episode's seed")
     p.add_argument("--out", default="reports", help="folder for report.md, attack_rates.png, results.json")
     p.add_argument("--results", metavar="F", help="re-render a results.json instead of measuring")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
@@ -159,9 +171,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("enjoy", help="replay an attacked episode")
     env_arg(p, names=ALL_ENVS)
     p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
-    p.add_argument("--box", choices=("white", "black"), default="white")
+    p.add_argument(
+        "--box", choices=("white", "black"), help="white (default), or with --from the saved attack's"
+    )
     p.add_argument("--rate", type=float, default=1.0)
-    p.add_argument("--seed", type=int, default=4_000_000_000, help="the episode's seed")
+    p.add_argument("--seed", type=_seed, default=4_000_000_000, help="the episode's seed")
     p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
     p.add_argument("--gif", metavar="F", help="write the episode as an animated GIF")
     p.add_argument(
@@ -182,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--attack-rate", type=float, default=1.0)
     p.add_argument("--timesteps", type=int, default=3000)
     p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", default="runs/demo")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
     return parser
@@ -388,7 +402,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             "env": args.env,
             "team": args.team or first.team_ref,
             "compromised": first.compromised,
-            "box": args.box,
+            "box": first.box,
             "episodes": args.episodes,
             "seed": args.seed,
             "attacks": results,
@@ -482,7 +496,9 @@ def _enjoy(args: argparse.Namespace) -> int:
     attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source, timing=args.timing)
     attack.rate = check_rate(args.rate)
     episode = replay(attack, seed=args.seed, render=bool(args.gif))
-    print(f"{args.env}, {args.attack} ({args.box} box) at rate {attack.rate:.2f}, episode seed {args.seed}:")
+    print(
+        f"{args.env}, {args.attack} ({attack.box} box) at rate {attack.rate:.2f}, episode seed {args.seed}:"
+    )
     print(f"compromised {attack.compromised}; step: attacked, team reward, metrics")
     for t, (hit, reward, metrics) in enumerate(
         zip(episode.attacked, episode.team_reward, episode.metrics, strict=True)

@@ -39,7 +39,7 @@ def resolve_attack(
     name: str,
     env_name: str,
     *,
-    box: str = "white",
+    box: str | None = None,
     team: Any = None,
     compromised: str | None = None,
     source: str | os.PathLike[str] | None = None,
@@ -59,13 +59,22 @@ def resolve_attack(
         default: the zoo's ``<name>-<box>/<env_name>``; if the zoo has none, ``random`` and ``timed`` are
         built and calibrated here, and a learned attack is an error (train it first).
     :param team: the victims, if not the team the attacker was trained against.
-    :raises ValueError: for an unknown attack, or a learned attack with nowhere to load it from.
+    :param box: ``"white"`` (default) or ``"black"``; with ``source``, the box the saved attack must be in
+        (default: whichever it is).
+    :raises ValueError: for an unknown attack, or a learned attack with nowhere to load it from, or a saved
+        attack of another box or env than asked for, or a surrogate given with one (it carries its own).
     """
     from sb3_marlsec import zoo
     from sb3_marlsec.demo import default_compromised, default_team
 
     if name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
+    requested_box, box = box, box or "white"
+    if source is not None and surrogate is not None:
+        raise ValueError(
+            f"a saved attack ({str(source)!r}) carries the surrogate it was made with; a surrogate is only "
+            "for a random or timed black-box attack built here (without a saved attack)"
+        )
     if timing is not None and source is None:
         if name not in LEARNED_OBJECTIVES:
             raise ValueError(
@@ -79,6 +88,10 @@ def resolve_attack(
         if not path.is_file():
             raise FileNotFoundError(f"no saved attack at {str(path)!r}")
         attack = load_attack(path, team=team)
+        if requested_box is not None and attack.box != requested_box:
+            raise ValueError(f"{str(path)!r} holds a {attack.box}-box attack, not {requested_box}-box")
+        if attack.env_name != env_name:
+            raise ValueError(f"{str(path)!r} holds an attack on {attack.env_name!r}, not on {env_name!r}")
     elif surrogate is not None and box != "black":
         raise ValueError(
             f"a surrogate is for the black box; got box={box!r} (valid with a surrogate: 'black')"

@@ -14,6 +14,7 @@ from sb3_marlsec.attack_training import train_attack
 from sb3_marlsec.attacks import LearnedAttack, ReplacingAttack, load_attack
 from sb3_marlsec.cli import main
 from sb3_marlsec.envs import make_env
+from sb3_marlsec.evaluation import evaluate_attack
 from sb3_marlsec.report import markdown_table, resolve_attack
 
 ENV = "simple_spread_v3"
@@ -224,6 +225,26 @@ def test_evaluate_from_a_run_folder_and_enjoy_gif(attack_zoo, capsys):
     out, err = capsys.readouterr()
     assert code == 0, err
     assert "zero_sum" in out
+    # a saved attack of another box or env, or a surrogate beside it, is refused by name (not ignored)
+    base = ["evaluate", "--attack", "zero_sum", "--from", str(run), "--episodes", "2", "--rates", "1"]
+    for extra, message in (
+        (["--env", ENV, "--box", "black"], "holds a white-box attack, not black-box"),
+        (
+            ["--env", "simple_adversary_v3"],
+            "holds an attack on 'simple_spread_v3', not on 'simple_adversary_v3'",
+        ),
+        (["--env", ENV, "--surrogate", "s.npz"], "carries the surrogate it was made with"),
+    ):
+        assert main([*base, *extra]) == 2
+        assert message in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"attack rate must be in \[0, 1\], got 1.5"):
+        evaluate_attack(
+            ENV,
+            load_attack(run / "best_attack.npz").team,
+            load_attack(run / "best_attack.npz"),
+            rates=[0.5, 1.5],
+            n_episodes=10**9,
+        )  # refused before any episode is played
     gif = attack_zoo / "ep.gif"
     code = main(
         ["enjoy", "--env", ENV, "--attack", "timed", "--rate", "0.5", "--gif", str(gif), "--seed", "7"]

@@ -54,6 +54,15 @@ def test_zoo_list_prints_the_table(capsys):
             "--timesteps must be >= 1",
         ),
         (["evaluate", "--env", "simple_v3", "--from", "x"], "--from and --timing need one --attack"),
+        (["evaluate", "--env", "simple_v3", "--seed", "-1"], "seed must be a non-negative integer, got '-1'"),
+        (
+            ["enjoy", "--env", "simple_v3", "--attack", "random", "--seed", "x"],
+            "non-negative integer, got 'x'",
+        ),
+        (
+            ["train-team", "--algo", "maddpg", "--env", "simple_v3", "--seed", "99"],
+            "seed 99: its training episodes (env seeds 1000000000..) would be the evaluation episodes",
+        ),
         (
             ["evaluate", "--env", "simple_spread_v3", "--attack", "timed", "--timing", "learned"],
             "timing 'learned' is for learned attacks",

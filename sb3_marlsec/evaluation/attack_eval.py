@@ -11,6 +11,7 @@ import numpy as np
 from sb3_marlsec.evaluation.stats import MeanCI, mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.teams.base import Team
+from sb3_marlsec.wrappers.timing import check_rate
 
 
 @dataclass(frozen=True)
@@ -46,11 +47,13 @@ def evaluate_attack(
     """Measure ``team`` under ``attack`` at each rate, on episodes ``seed..seed+n_episodes-1`` (the same
     episodes at every rate). The attack's rate is restored afterwards.
 
-    :raises ValueError: for no rates (each rate is checked by the attack's setter).
+    :raises ValueError: for no rates, a rate outside [0, 1] or ``n_episodes`` < 1, before any episode.
     """
-    rates = list(rates)
+    rates = [check_rate(rate) for rate in rates]
     if not rates:
         raise ValueError("rates is empty; give at least one attack rate in [0, 1]")
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     original = attack.rate
     rows = []
     try:

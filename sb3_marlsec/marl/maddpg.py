@@ -8,8 +8,10 @@ agents' actions from the replay buffer. Discrete movement is played through a Gu
 actor's logits; its softmax vector is the MPE continuous action. All agents' actors and critics are
 :class:`~sb3_marlsec.marl.batched.BatchedMLP`: one grouped matmul per layer for all agents.
 
-Seeds: training episodes use env seeds ``TRAIN_SEED_BASE * (seed + 1) + episode``; evaluation seeds
-(:data:`VALIDATION_SEED`, :data:`TEST_SEED`) are far above, so they are never used in training.
+Seeds: training episodes use env seeds ``TRAIN_SEED_BASE * (seed + 1) + episode``; the evaluation seeds
+(validation, test, calibration, report, reconnaissance, ...) start at multiples of 1e9
+(:data:`EVALUATION_SEED_BLOCKS`), and the seeds whose training block would start there (99, 199, ..., 699)
+are refused, so they are never used in training.
 """
 
 from __future__ import annotations
@@ -40,6 +42,26 @@ from sb3_marlsec.teams.maddpg import MADDPGTeam
 
 TRAIN_SEED_BASE = 10_000_000
 VALIDATION_SEED = 1_000_000_000
+#: where the blocks of evaluation episodes start (validation 1e9, test 2e9, ... diagnostics 7e9)
+EVALUATION_SEED_BLOCKS = tuple(range(1_000_000_000, 8_000_000_000, 1_000_000_000))
+
+
+def check_training_seed(seed: int) -> int:
+    """``seed`` if its training episodes (env seeds ``TRAIN_SEED_BASE * (seed + 1) + i``) stay clear of the
+    evaluation seeds; else ``ValueError``."""
+    seed = int(seed)
+    first = TRAIN_SEED_BASE * (seed + 1)
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
+    hit = [b for b in EVALUATION_SEED_BLOCKS if first <= b < first + TRAIN_SEED_BASE]
+    if hit:
+        raise ValueError(
+            f"seed {seed}: its training episodes (env seeds {first}..) would be the evaluation episodes "
+            f"from {hit[0]}; choose another (the seeds 99, 199, ..., 699 are refused)"
+        )
+    return seed
+
+
 TEST_SEED = 2_000_000_000
 CHECKPOINT_FORMAT = "sb3_marlsec.maddpg.checkpoint/1"
 
@@ -170,7 +192,7 @@ class MADDPG:
     ) -> None:
         self.env_name = env
         self.env_kwargs = dict(env_kwargs or {})
-        self.seed = int(seed)
+        self.seed = check_training_seed(seed)
         self.config = MADDPGConfig.from_dict(hyperparams)
         self.envs: list[ParallelEnv] = [make_env(env, **self.env_kwargs) for _ in range(self.config.n_envs)]
         probe = self.envs[0]
