@@ -72,6 +72,11 @@ def default_out(algo: str, env_name: str, seed: int) -> Path:
 def _resolve(algo: str, env_name: str, overrides: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     config = load_hyperparams(algo, env_name, dict(overrides))
     run = {**RUN_DEFAULTS, **{k: config.pop(k) for k in RUN_KEYS if k in config}}
+    env_kwargs = run.get("env_kwargs")
+    if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
+        raise ValueError(
+            f"env_kwargs must be a mapping of scenario keywords (e.g. {{N: 4}}), got {env_kwargs!r}"
+        )
     return run, config
 
 

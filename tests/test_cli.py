@@ -82,6 +82,12 @@ def test_zoo_list_prints_the_table(capsys):
             [*TRAIN_NOWHERE, "tau=abc"],
             "DDPG hyperparameter 'tau' must be a number, got 'abc'",
         ),
+        ([*TRAIN_NOWHERE, "gamma="], "DDPG hyperparameter 'gamma' needs a value (got an empty one)"),
+        ([*TRAIN_NOWHERE, "policy_kwargs=abc"], "'policy_kwargs' must be a mapping"),
+        (
+            ["train-team", "--algo", "maddpg", "--env", "simple_v3", "--hp", "env_kwargs=abc"],
+            "env_kwargs must be a mapping of scenario keywords",
+        ),
         (
             [*TRAIN_NOWHERE, "eval_freq=x"],
             "eval_freq must be an integer >= 1, got 'x'",

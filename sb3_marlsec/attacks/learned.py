@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import copy
 import inspect
+import numbers
 import os
+import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -365,9 +367,23 @@ def check_learner_hyperparams(algo_class: type[BaseAlgorithm], config: Mapping[s
         raise ValueError(f"unknown {algo_class.__name__} hyperparameter(s) {unknown}; valid: {valid}")
     if isinstance(config.get("train_freq"), list | tuple):  # SB3 also takes (frequency, unit)
         defaults.pop("train_freq")
-    check_value_types(
-        {k: v for k, v in config.items() if v is not None}, defaults, f"{algo_class.__name__} hyperparameter"
-    )
+    what = f"{algo_class.__name__} hyperparameter"
+    for key, value in config.items():  # ``--hp gamma=`` reads as None: refused unless SB3's default is None
+        if value is None and key in defaults and defaults[key] is not None:
+            raise ValueError(
+                f"{what} {key!r} needs a value (got an empty one); its default is {defaults[key]!r}"
+            )
+        if value is not None and key in parameters and parameters[key].default is None:
+            kinds = set(typing.get_args(parameters[key].annotation)) - {type(None)}
+            if kinds in ({float}, {int}) and (
+                not isinstance(value, numbers.Real) or isinstance(value, bool | np.bool_)
+            ):
+                raise ValueError(f"{what} {key!r} must be a number or null, got {value!r}")
+            if kinds and all(typing.get_origin(k) is dict for k in kinds) and not isinstance(value, Mapping):
+                raise ValueError(
+                    f"{what} {key!r} must be a mapping (e.g. {{net_arch: [64, 64]}}), got {value!r}"
+                )
+    check_value_types({k: v for k, v in config.items() if v is not None}, defaults, what)
 
 
 def _timing(name: str, rate: float, slack: float, rounding: str = "expected") -> Timing:
