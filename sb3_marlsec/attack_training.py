@@ -287,6 +287,12 @@ def train_attack(
         raise ValueError(f"{str(out)!r} already holds an attacker; pass --resume, or choose another --out")
     if resume and not (out / "config.yml").exists():
         raise FileNotFoundError(f"nothing to resume: no run at {str(out)!r}")
+    leftovers = [n for n in ("best_attack.npz", "best.json", "evaluations.jsonl") if (out / n).exists()]
+    if leftovers and not resume:  # a run killed before its first checkpoint: its results are not ours to drop
+        raise ValueError(
+            f"{str(out)!r} holds an earlier run's results {leftovers} but no attacker to resume: "
+            "choose another --out, or move them away first"
+        )
 
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())

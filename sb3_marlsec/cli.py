@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algo", choices=TEAM_ALGOS, required=True)
     env_arg(p, names=ALL_ENVS)
     p.add_argument("--timesteps", type=int, help="env steps (default: n_timesteps of the YAML)")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--seed", type=_seed, help="seed (default 0; with --resume the run's own)")
     p.add_argument("--out", help="run folder (default runs/<algo>/<env>/seed<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")

@@ -84,7 +84,7 @@ def train_team(
     algo: str,
     env_name: str,
     *,
-    seed: int = 0,
+    seed: int | None = None,
     timesteps: int | None = None,
     out: str | Path | None = None,
     resume: bool = False,
@@ -95,18 +95,28 @@ def train_team(
     """Train (or resume) a victim team; see the module docstring for what the run folder holds."""
     if algo not in TEAM_ALGOS:
         raise ValueError(f"unknown team algorithm {algo!r}; valid: {list(TEAM_ALGOS)}")
-    out = Path(out) if out is not None else default_out(algo, env_name, seed)
+    out = Path(out) if out is not None else default_out(algo, env_name, 0 if seed is None else seed)
     checkpoint = out / "checkpoint.pt"
     if checkpoint.exists() and not resume:
         raise ValueError(f"{str(out)!r} already holds a checkpoint; pass --resume, or choose another --out")
     if resume and not checkpoint.exists():
         raise FileNotFoundError(f"nothing to resume: no checkpoint at {str(checkpoint)!r}")
+    leftovers = [n for n in ("best_team.npz", "best.json", "evaluations.jsonl") if (out / n).exists()]
+    if leftovers and not resume:  # a run killed before its first checkpoint: its results are not ours to drop
+        raise ValueError(
+            f"{str(out)!r} holds an earlier run's results {leftovers} but no checkpoint to resume: "
+            "choose another --out, or move them away first"
+        )
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())
         if (saved["algo"], saved["env"]) != (algo, env_name):
             raise ValueError(
                 f"{str(out)!r} is a {saved['algo']} run on {saved['env']}, not {algo} on {env_name}: "
                 "resume it with those, or choose another --out"
+            )
+        if seed is not None and seed != saved["seed"]:
+            raise ValueError(
+                f"{str(out)!r} is a seed-{saved['seed']} run; --resume keeps it, not --seed {seed}"
             )
         run, given = saved["run"], dict(overrides or {})
         # a run saved before a hyperparameter existed trained with its default
@@ -134,7 +144,9 @@ def train_team(
         if timesteps is not None:
             run["n_timesteps"] = int(timesteps)
         check_positive_ints(run, COUNT_KEYS)
-        trainer = _trainer_class(algo)(env_name, seed, env_kwargs=run.get("env_kwargs"), **config)
+        trainer = _trainer_class(algo)(
+            env_name, 0 if seed is None else seed, env_kwargs=run.get("env_kwargs"), **config
+        )
         out.mkdir(parents=True, exist_ok=True)
     resolved = {
         "command": " ".join(["marlsec", *(shlex.quote(a) for a in sys.argv[1:])]) if sys.argv[1:] else None,

@@ -438,6 +438,12 @@ def test_a_signal_stops_training_at_a_round_boundary_and_resume_is_exact(tmp_pat
     monkeypatch.setattr(MADDPG, "train_step", original)
     assert main(argv(tmp_path / "stopped", "--resume")) == 0
     assert main(argv(tmp_path / "stopped", "--resume")) == 0  # finished: nothing more, no second evaluation
+    assert main(argv(tmp_path / "stopped", "--resume", "--seed", "3")) == 2
+    assert "is a seed-0 run; --resume keeps it, not --seed 3" in capsys.readouterr().err
+    (tmp_path / "killed").mkdir()  # a run killed before its first checkpoint left results behind
+    (tmp_path / "killed" / "evaluations.jsonl").write_text('{"timesteps": 100}\n')
+    assert main(argv(tmp_path / "killed", "--hp", *hp)) == 2
+    assert "holds an earlier run's results ['evaluations.jsonl'] but no checkpoint" in capsys.readouterr().err
     straight, resumed = (MADDPG.load(tmp_path / d / "checkpoint.pt") for d in ("straight", "stopped"))
     np.testing.assert_array_equal(straight.episode_returns, resumed.episode_returns)
     assert straight.num_updates == resumed.num_updates
