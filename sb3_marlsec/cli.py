@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -382,7 +383,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"{args.env}: team {args.team or first.team_ref}, compromised {first.compromised}, "
         f"{args.episodes} episodes per cell (seeds {args.seed}..), 95% CI"
     )
-    print(f"{'attack':<14} {'rate':>5} {'realised':>8} {'team reward':>18} {metric:>24} {'drop':>7}")
+    print(f"{'attack':<14} {'rate':>5} {'realised':>8} {'team reward':>18} {metric:>24} {'drop (%)':>14}")
     results = {}
     for name, attack in attacks.items():
         rows = evaluate_attack(
@@ -392,10 +393,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         for r in rows:
             m = r.metrics.get(metric)
             cell = format_ci(m.mean, m.half_width) if m is not None else "-"
-            drop = "-" if r.drop is None else f"{100 * r.drop:.1f}%"
+            half = math.nan if r.drop_half_width is None else 100 * r.drop_half_width
+            drop = "-" if r.drop is None else format_ci(100 * r.drop, half, 1)
             print(
                 f"{name:<14} {r.rate:>5.2f} {r.realised_rate.mean:>8.3f} "
-                f"{format_ci(r.team_reward.mean, r.team_reward.half_width, 2):>18} {cell:>24} {drop:>7}"
+                f"{format_ci(r.team_reward.mean, r.team_reward.half_width, 2):>18} {cell:>24} {drop:>14}"
             )
     if args.json:
         payload = {

@@ -9,6 +9,7 @@ replacement attacks only -- a freshly calibrated one); :func:`sweep` measures at
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict
@@ -134,6 +135,11 @@ def resolve_attack(
     return attack
 
 
+def _pm(half_width: float | None) -> str:
+    """`` ± x`` (percentage points) for a drop's CI half-width, if the results carry a finite one."""
+    return "" if half_width is None or not math.isfinite(half_width) else f" ± {100 * half_width:.1f}"
+
+
 def learned_timing_variants(env_name: str, box: str) -> dict[str, Attack]:
     """The zoo's learned-timing attackers for ``env_name`` in ``box`` (``timing="learned"``, beyond DESIGN.md
     §4), keyed ``"<attack> (learned timing)"``: their own rows in the report, next to the four attacks."""
@@ -220,7 +226,11 @@ def markdown_table(results: Mapping[str, Any]) -> str:
     for name, block in attacks.items():
         cells = []
         for row in block["rows"]:
-            drop = "" if row["drop"] is None else f" ({100 * row['drop']:+.1f}%)"
+            drop = (
+                ""
+                if row["drop"] is None
+                else f" ({100 * row['drop']:+.1f}%{_pm(row.get('drop_half_width'))})"
+            )
             cells.append(f"{_cell(row['team_reward'])}{drop} [{row['realised_rate']['mean']:.3f}]")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     box = box_name

@@ -87,3 +87,23 @@ def test_run_episodes_puts_a_recurrent_teams_state_back():
         team.act(obs)
     evaluate_team("simple_spread_v3", team, n_episodes=2, seed=5)
     assert team.count == 3
+
+
+def test_drop_ci_is_the_ratios_sampling_spread():
+    # the delta-method half-width of (mean(c) - mean(a)) / |mean(c)| matches the spread of that ratio over
+    # many independent samples of paired episodes (correlated returns, as the same episodes give)
+    from sb3_marlsec.evaluation.attack_eval import drop_ci
+
+    rng = np.random.default_rng(0)
+
+    def sample(n):
+        c = rng.normal(-25.0, 6.0, n)
+        return c, c - rng.normal(20.0, 5.0, n) + 0.5 * (c + 25.0)
+
+    c, a = sample(200)
+    est = drop_ci(c, a)
+    assert est.mean == pytest.approx((c.mean() - a.mean()) / abs(c.mean()))
+    ratios = [(x.mean() - y.mean()) / abs(x.mean()) for x, y in (sample(200) for _ in range(2000))]
+    assert est.half_width == pytest.approx(1.96 * np.std(ratios), rel=0.15)
+    with pytest.raises(ValueError, match="paired episodes needed"):
+        drop_ci([1.0, 2.0], [1.0])

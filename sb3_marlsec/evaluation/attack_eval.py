@@ -23,6 +23,8 @@ class RateResult:
     :param team_reward: the cooperating agents' summed return.
     :param metrics: the env metrics of DESIGN.md §5.
     :param drop: ``(R_clean - R_attack) / |R_clean|`` against the rate-0 row (None without one).
+    :param drop_half_width: its 95% CI half-width (the rows share their episodes: the delta method on the
+        paired per-episode returns; None without a rate-0 row, NaN for one episode).
     """
 
     rate: float
@@ -32,6 +34,22 @@ class RateResult:
     drop: float | None
     episodes: int
     seed: int
+    drop_half_width: float | None = None
+
+
+def drop_ci(clean: Sequence[float], attacked: Sequence[float], confidence: float = 0.95) -> MeanCI:
+    """``(mean(clean) - mean(attacked)) / |mean(clean)|`` over paired episodes, with a Student-t half-width
+    from the ratio's linearisation (delta method): the per-episode influence
+    ``((c_i - a_i) - D) / |C| - D * sign(C) * (c_i - C) / C^2`` for the means ``C`` (clean) and ``D``
+    (difference); DESIGN.md §5 asks a CI of every reported number."""
+    c, a = np.asarray(clean, dtype=np.float64), np.asarray(attacked, dtype=np.float64)
+    if c.shape != a.shape:
+        raise ValueError(f"paired episodes needed: {c.size} clean, {a.size} attacked")
+    big_c, d = float(c.mean()), c - a
+    big_d = float(d.mean())
+    influence = (d - big_d) / abs(big_c) - big_d * np.sign(big_c) * (c - big_c) / big_c**2
+    spread = mean_ci(influence, confidence)
+    return MeanCI(big_d / abs(big_c), spread.half_width, spread.n)
 
 
 def evaluate_attack(
@@ -65,16 +83,24 @@ def evaluate_attack(
             rows.append((rate, stats))
     finally:
         attack.rate = original
-    clean = next((float(np.mean(s.team_reward)) for r, s in rows if r == 0.0), None)
-    return [
-        RateResult(
-            rate=rate,
-            realised_rate=mean_ci(stats.attacked_fraction),
-            team_reward=mean_ci(stats.team_reward),
-            metrics={k: mean_ci(v) for k, v in stats.metrics.items()},
-            drop=None if not clean else (clean - float(np.mean(stats.team_reward))) / abs(clean),
-            episodes=n_episodes,
-            seed=seed,
+    clean_returns = next((s.team_reward for r, s in rows if r == 0.0), None)
+    clean = None if clean_returns is None else float(np.mean(clean_returns))
+    results = []
+    for rate, stats in rows:
+        drop = half = None
+        if clean:
+            drop = (clean - float(np.mean(stats.team_reward))) / abs(clean)
+            half = drop_ci(clean_returns, stats.team_reward).half_width
+        results.append(
+            RateResult(
+                rate=rate,
+                realised_rate=mean_ci(stats.attacked_fraction),
+                team_reward=mean_ci(stats.team_reward),
+                metrics={k: mean_ci(v) for k, v in stats.metrics.items()},
+                drop=drop,
+                episodes=n_episodes,
+                seed=seed,
+                drop_half_width=half,
+            )
         )
-        for rate, stats in rows
-    ]
+    return results
