@@ -53,7 +53,7 @@ from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import VALIDATION_SEED
-from sb3_marlsec.serialization import atomic_write_bytes, json_safe
+from sb3_marlsec.serialization import atomic_write_bytes, json_safe, read_best, write_best
 from sb3_marlsec.stopping import StopRequest
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
@@ -126,8 +126,10 @@ class _Evaluate:
     def __init__(self, attack: Attack, out: Path, run: Mapping[str, Any], started: float, base: float):
         self.attack, self.out, self.run = attack, out, run
         self.started, self.base = started, base
-        best_file = out / "best.json"
-        self.best: dict[str, Any] | None = json.loads(best_file.read_text()) if best_file.exists() else None
+        key = self._key()
+        self.best = read_best(
+            out / "best.json", out / "best_attack.npz", out / "evaluations.jsonl", key or "latest", key
+        )
         self.last_timesteps: int | None = None  # the last evaluation of this session
 
     def __call__(self, num_timesteps: int) -> dict[str, Any]:
@@ -158,20 +160,22 @@ class _Evaluate:
         with open(self.out / "evaluations.jsonl", "a") as handle:
             handle.write(json.dumps(json_safe(record)) + "\n")
         self.last_timesteps = num_timesteps
-        key = "team_reward"  # the record the best attacker minimises (None: keep the latest)
-        if self.attack.box == "black":  # no true reward: the latest, or the AIRL reward's return
-            key = {"latest": None, "recovered_reward": "recovered_return"}[
-                self.run.get("black_selection", "latest")
-            ]
+        key = self._key()
         if self.best is not None and self.best.get("metric") != (key or "latest"):
             self.best = None  # resumed with another black_selection: its values are not comparable
         if key is None or self.best is None or record[key] < self.best["value"]:
             self.best = {"metric": key or "latest", "value": record[key or "team_reward"], **record}
             self.attack.save(self.out / "best_attack.npz")
-            atomic_write_bytes(
-                self.out / "best.json", (json.dumps(json_safe(self.best), indent=2) + "\n").encode()
-            )
+            write_best(self.out / "best.json", self.out / "best_attack.npz", self.best)
         return record
+
+    def _key(self) -> str | None:
+        """The record the best attacker minimises (None: keep the latest)."""
+        if self.attack.box == "black":  # no true reward: the latest, or the AIRL reward's return
+            return {"latest": None, "recovered_reward": "recovered_return"}[
+                self.run.get("black_selection", "latest")
+            ]
+        return "team_reward"
 
 
 def _recovered_reward(attack: Attack) -> Any:

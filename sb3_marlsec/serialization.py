@@ -199,3 +199,46 @@ def space_from_json(data: Mapping[str, Any]) -> spaces.Space:
     if kind == "MultiDiscrete":
         return spaces.MultiDiscrete(np.asarray(data["nvec"], dtype=np.int64))
     raise ValueError(f"unknown space type {kind!r}; valid: ['Box', 'Discrete', 'MultiDiscrete']")
+
+
+def write_best(
+    best_json: str | os.PathLike[str], artefact: str | os.PathLike[str], best: Mapping[str, Any]
+) -> None:
+    """Record ``best`` (a JSON record) as the description of ``artefact``, already written: ``best_json``
+    carries the artefact's sha256, so :func:`read_best` can tell a description left behind by a kill
+    between the two writes."""
+    record = {**best, "artefact_sha256": sha256_file(artefact)}
+    atomic_write_bytes(best_json, (json.dumps(json_safe(record), indent=2) + "\n").encode())
+
+
+def read_best(
+    best_json: str | os.PathLike[str],
+    artefact: str | os.PathLike[str],
+    log: str | os.PathLike[str],
+    metric: str,
+    value_key: str | None = None,
+) -> dict[str, Any] | None:
+    """The best record of a run folder (None if there is none), reconciled with its artefact: if the
+    artefact is not the one ``best_json`` describes, a kill came after the artefact was written and before
+    its description; it belongs to the log's last record (appended just before both), which is returned as
+    the best (``metric`` named, its ``value_key`` (default ``metric``, else ``team_reward``) as ``value``)."""
+    value_key = value_key or metric
+    best_json, artefact, log = Path(best_json), Path(artefact), Path(log)
+    best = json.loads(best_json.read_text()) if best_json.exists() else None
+    described = None if best is None else best.get("artefact_sha256")
+    if not artefact.exists() or (best is not None and described is None):  # nothing to check (older runs)
+        return best
+    if described == sha256_file(artefact):
+        return best
+    last = None
+    if log.exists():
+        for line in reversed(log.read_text().splitlines()):
+            try:
+                last = json.loads(line)
+                break
+            except ValueError:
+                continue
+    value = last.get(value_key, last.get("team_reward")) if isinstance(last, dict) else None
+    if value is None:
+        return best
+    return {"metric": metric, "value": value, **last}

@@ -28,7 +28,7 @@ import yaml
 from sb3_marlsec.evaluation import HEADLINE, evaluate_team
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED, MADDPGConfig
-from sb3_marlsec.serialization import atomic_write_bytes, json_safe
+from sb3_marlsec.serialization import atomic_write_bytes, json_safe, read_best, write_best
 from sb3_marlsec.stopping import StopRequest
 
 TEAM_ALGOS = ("maddpg", "qmix")
@@ -167,13 +167,13 @@ def train_team(
     if algo == "qmix":
         metric, higher_better = "win_rate", True
     best_file = out / "best.json"
-    best: dict[str, Any] | None = json.loads(best_file.read_text()) if best_file.exists() else None
+    evaluations = out / "evaluations.jsonl"
+    best = read_best(best_file, out / "best_team.npz", evaluations, metric)
     marks = {
         "eval": trainer.num_timesteps // run["eval_freq"],
         "checkpoint": trainer.num_timesteps // run["checkpoint_freq"],
     }
     reported = len(trainer.episode_returns)
-    evaluations = out / "evaluations.jsonl"
     # the last evaluated step (a resumed finished run is not evaluated again); a torn last line is skipped
     last_eval = {"timesteps": _last_evaluated(evaluations)}
     stop = StopRequest("the end of this round of episodes")
@@ -230,7 +230,7 @@ def train_team(
         if best is None or ((value > best["value"]) == higher_better and value != best["value"]):
             best = {"metric": metric, "value": value, **record}
             algo_.team.save(out / "best_team.npz")
-            atomic_write_bytes(best_file, (json.dumps(json_safe(best), indent=2) + "\n").encode())
+            write_best(best_file, out / "best_team.npz", best)
 
     def callback(algo_: Any) -> bool:
         nonlocal reported

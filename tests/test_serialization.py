@@ -103,3 +103,26 @@ def test_one_sample_has_no_ci_in_text_or_json():
     assert safe == {"a": [None, 1.5, None], "b": [3, None, "x", None, True], "c": [[1.0, None]]}
     assert type(safe["b"][0]) is int and type(safe["a"][1]) is float
     json.loads(json.dumps(safe), parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+
+
+def test_read_best_recovers_from_a_kill_between_the_best_artefact_and_its_description(tmp_path):
+    read_best, write_best, save_artifact = ser.read_best, ser.write_best, ser.save_artifact
+
+    best_json, artefact, log = (
+        tmp_path / "best.json",
+        tmp_path / "best_team.npz",
+        tmp_path / "evaluations.jsonl",
+    )
+    assert read_best(best_json, artefact, log, "m") is None
+    save_artifact(artefact, {"n": 1})
+    first = {"metric": "m", "value": 1.0, "timesteps": 100, "m": 1.0}
+    log.write_text(json.dumps(first) + "\n")
+    write_best(best_json, artefact, first)
+    assert read_best(best_json, artefact, log, "m")["timesteps"] == 100
+    save_artifact(artefact, {"n": 2})  # the next best's artefact, then a kill before best.json
+    with open(log, "a") as handle:
+        handle.write(json.dumps({"timesteps": 200, "m": 3.0}) + "\n" + '{"timesteps": 3')  # and a torn line
+    recovered = read_best(best_json, artefact, log, "m")
+    assert recovered["timesteps"] == 200 and recovered["value"] == 3.0 and recovered["metric"] == "m"
+    best_json.write_text(json.dumps(first))  # a run from before the sha256: taken as it is
+    assert read_best(best_json, artefact, log, "m") == first
