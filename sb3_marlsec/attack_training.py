@@ -53,7 +53,7 @@ from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import VALIDATION_SEED
-from sb3_marlsec.serialization import atomic_write_bytes, json_safe, read_best, write_best
+from sb3_marlsec.serialization import append_jsonl, atomic_write_bytes, read_best, write_best
 from sb3_marlsec.stopping import StopRequest
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
@@ -157,8 +157,7 @@ class _Evaluate:
         }
         if stats.scores:  # the black box's own estimate of the team reward: the AIRL reward's return
             record["recovered_return"] = mean_ci(stats.scores).mean
-        with open(self.out / "evaluations.jsonl", "a") as handle:
-            handle.write(json.dumps(json_safe(record)) + "\n")
+        append_jsonl(self.out / "evaluations.jsonl", record)
         self.last_timesteps = num_timesteps
         key = self._key()
         if self.best is not None and self.best.get("metric") != (key or "latest"):
@@ -457,7 +456,8 @@ def train_attack(
         finally:  # interrupted or not, keep what was trained
             if instance.learner is not None and instance.learner.num_timesteps > 0:
                 save_checkpoint(instance, out)
-    stop.raise_if_requested(f"stopped at {instance.num_timesteps} steps, checkpointed in {str(out)!r}")
+    if instance.num_timesteps < int(run["n_timesteps"]):  # a signal during a finished run's last save: done
+        stop.raise_if_requested(f"stopped at {instance.num_timesteps} steps, checkpointed in {str(out)!r}")
     return AttackRunResult(
         out, instance, instance.num_timesteps, base_wall + time.perf_counter() - started, evaluate.best
     )

@@ -241,4 +241,17 @@ def read_best(
     value = last.get(value_key, last.get("team_reward")) if isinstance(last, dict) else None
     if value is None:
         return best
-    return {"metric": metric, "value": value, **last}
+    recovered = {"metric": metric, "value": value, **last}
+    write_best(best_json, artefact, recovered)  # described now: a later resume finds them agreeing
+    return recovered
+
+
+def append_jsonl(path: str | os.PathLike[str], record: Mapping[str, Any]) -> None:
+    """Append ``record`` as one JSON line to ``path``, first ending a line torn by a kill mid-write (so the
+    new record is not glued onto it; readers skip the torn one)."""
+    with open(path, "ab+") as handle:
+        if handle.tell() > 0:
+            handle.seek(-1, os.SEEK_END)
+            if handle.read(1) != b"\n":
+                handle.write(b"\n")
+        handle.write((json.dumps(json_safe(record)) + "\n").encode())

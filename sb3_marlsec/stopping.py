@@ -5,7 +5,8 @@ raised at once could land mid-update or between two checkpoint files, leaving a 
 but not as the uninterrupted run would (or files from two moments). Inside :class:`StopRequest` the first
 SIGTERM or SIGINT only records the request; the loop's callback reads :attr:`StopRequest.requested` at the
 points where it also writes its periodic checkpoints and stops there. A second signal raises
-``KeyboardInterrupt`` at once, for a user who will not wait.
+``KeyboardInterrupt`` at once, for a user who will not wait. Not nestable: an inner request keeps the
+signals it catches to itself (the outer one's handler is put back on exit).
 """
 
 from __future__ import annotations

@@ -5,9 +5,10 @@ than subclassing it (STYLE.md §3).
 A run folder holds ``config.yml`` (the resolved configuration), ``checkpoint.pt`` (written atomically,
 replay buffer included, at episode boundaries), ``team.npz`` (the latest frozen team), ``best_team.npz``
 (best validation metric), ``evaluations.jsonl`` and TensorBoard logs under ``tb/``. SIGTERM or Ctrl-C
-stops a run at the end of its current round of episodes (:class:`~sb3_marlsec.stopping.StopRequest`), where
-it is checkpointed, and ``--resume`` continues it exactly; a folder with a checkpoint is never overwritten
-without it.
+stops a run where its periodic checkpoints are written (:class:`~sb3_marlsec.stopping.StopRequest`) and
+checkpoints it there: for MADDPG the end of the current round of episodes, from which ``--resume`` continues
+exactly; for QMIX the next batched step (the battles in progress restart, as from any QMIX checkpoint). A
+folder with a checkpoint is never overwritten without ``--resume``.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import yaml
 from sb3_marlsec.evaluation import HEADLINE, evaluate_team
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED, MADDPGConfig
-from sb3_marlsec.serialization import atomic_write_bytes, json_safe, read_best, write_best
+from sb3_marlsec.serialization import append_jsonl, atomic_write_bytes, read_best, write_best
 from sb3_marlsec.stopping import StopRequest
 
 TEAM_ALGOS = ("maddpg", "qmix")
@@ -176,7 +177,9 @@ def train_team(
     reported = len(trainer.episode_returns)
     # the last evaluated step (a resumed finished run is not evaluated again); a torn last line is skipped
     last_eval = {"timesteps": _last_evaluated(evaluations)}
-    stop = StopRequest("the end of this round of episodes")
+    # MADDPG's callback comes at round boundaries (resumes exactly); QMIX's after every batched step (its
+    # battles in progress restart on --resume, as from any of its checkpoints)
+    stop = StopRequest("the end of this round of episodes" if algo == "maddpg" else "the next batched step")
 
     def measure(algo_: Any) -> dict[str, Any]:
         if algo == "qmix":
@@ -220,8 +223,7 @@ def train_team(
             "wall_time": base_wall + (time.perf_counter() - started),
             **measured,
         }
-        with open(evaluations, "a") as handle:
-            handle.write(json.dumps(json_safe(record)) + "\n")
+        append_jsonl(evaluations, record)
         if writer is not None:
             for key, number in measured.items():
                 if key not in ("episodes", "seed") and not key.endswith("_ci"):
@@ -269,7 +271,8 @@ def train_team(
             trainer.team.save(out / "team.npz")
             if writer is not None:
                 writer.close()
-    stop.raise_if_requested(f"stopped at {trainer.num_timesteps} env steps, checkpointed in {str(out)!r}")
+    if trainer.num_timesteps < run["n_timesteps"]:  # a signal during a finished run's last save: done anyway
+        stop.raise_if_requested(f"stopped at {trainer.num_timesteps} env steps, checkpointed in {str(out)!r}")
     return RunResult(out=out, num_timesteps=trainer.num_timesteps, wall_time=trainer.wall_time, best=best)
 
 

@@ -124,5 +124,8 @@ def test_read_best_recovers_from_a_kill_between_the_best_artefact_and_its_descri
         handle.write(json.dumps({"timesteps": 200, "m": 3.0}) + "\n" + '{"timesteps": 3')  # and a torn line
     recovered = read_best(best_json, artefact, log, "m")
     assert recovered["timesteps"] == 200 and recovered["value"] == 3.0 and recovered["metric"] == "m"
+    ser.append_jsonl(log, {"timesteps": 300, "m": 2.0})  # not an improvement; the torn line ended first
+    assert json.loads(log.read_text().splitlines()[-1])["timesteps"] == 300
+    assert read_best(best_json, artefact, log, "m")["timesteps"] == 200  # best.json was rewritten
     best_json.write_text(json.dumps(first))  # a run from before the sha256: taken as it is
     assert read_best(best_json, artefact, log, "m") == first
