@@ -53,7 +53,7 @@ from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import VALIDATION_SEED
-from sb3_marlsec.serialization import append_jsonl, atomic_write_bytes, read_best, write_best
+from sb3_marlsec.serialization import append_jsonl, atomic_write_bytes, read_best, sha256_file, write_best
 from sb3_marlsec.stopping import StopRequest
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
@@ -355,11 +355,17 @@ def train_attack(
         given_overrides["n_timesteps"] = int(timesteps)
     kwargs = dict(hyperparams)
     custom_surrogate: Path | None = None
+    surrogate_sha256: str | None = None
     if learned:
         kwargs = {"seed": seed, "algo": algo, "hyperparams": hyperparams, **attack_kwargs}
     if box == "black":
         from sb3_marlsec.blackbox import default_surrogate_path
 
+        if resume and surrogate is not None and str(surrogate) != saved.get("surrogate"):
+            raise ValueError(
+                f"{str(out)!r} was trained on the surrogate {saved.get('surrogate')!r}, "
+                f"not {str(surrogate)!r}: resume it without --surrogate, or choose another --out"
+            )
         surrogate = surrogate or (saved.get("surrogate") if resume else None)
         default = default_surrogate_path(env_name, compromised)
         surrogate = Path(surrogate or default)
@@ -367,6 +373,13 @@ def train_attack(
         if not surrogate.is_file():
             raise FileNotFoundError(
                 f"no surrogate at {str(surrogate)!r}: run `marlsec recon --env {env_name}` first"
+            )
+        surrogate_sha256 = sha256_file(surrogate)
+        if resume and saved.get("surrogate_sha256") not in (None, surrogate_sha256):
+            raise ValueError(
+                f"the surrogate {str(surrogate)!r} changed since {str(out)!r} started (sha256 "
+                f"{saved['surrogate_sha256'][:12]}..., now {surrogate_sha256[:12]}...): a resumed run must "
+                "train on the models it started with; choose another --out"
             )
         kwargs["surrogate"] = surrogate
     instance = make_attack(
@@ -410,6 +423,7 @@ def train_attack(
         "run": run,
         "attack_kwargs": attack_kwargs,
         "surrogate": str(kwargs["surrogate"]) if "surrogate" in kwargs else None,
+        "surrogate_sha256": surrogate_sha256,
         "init_from": None if init_from is None else str(init_from),
         "hyperparams": hyperparams,
     }

@@ -62,3 +62,14 @@ def test_transition_model_beats_standing_still_and_round_trips(recon, tmp_path):
     acts = {a: held.acts[a][:, 0] for a in held.agents}
     a, b = model.predict(obs, acts), loaded.predict(obs, acts)
     assert all(np.array_equal(a[k], b[k]) and a[k].shape == (10, 18) for k in held.agents)
+
+
+def test_a_zero_continuous_action_is_still_an_action():
+    # MPE's Box(0, 1) movement may be all zeros mid-episode: that step was acted, the trajectory keeps it
+    from sb3_marlsec.blackbox.recon import Reconnaissance
+
+    obs = {"a": np.ones((1, 4, 2), np.float32), "b": np.ones((1, 4, 2), np.float32)}
+    acts = {"a": np.ones((1, 4, 5), np.float32), "b": np.ones((1, 4, 5), np.float32)}
+    acts["a"][0, 1] = 0.0
+    recon = Reconnaissance("simple_spread_v3", {}, ("a", "b"), obs, acts, 0, np.array([4]), False)
+    assert recon.acted("a").tolist() == [[True, True, True, True]]

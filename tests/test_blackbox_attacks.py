@@ -134,6 +134,58 @@ def test_black_box_counterfactual_trains_on_noise_rewards_with_hidden_policies(s
     assert rows[0].realised_rate.mean == 1.0
 
 
+def test_black_box_strategic_timing_and_init_never_reach_the_white_box(surrogate):
+    # c(s) of a strategic timing in the black box comes from the clone of pi_m, never the victims'
+    from sb3_marlsec import CompromisedAgentEnv
+    from sb3_marlsec.blackbox.surrogate import SurrogateTeam
+    from sb3_marlsec.wrappers.registration import make_compromised_env
+    from sb3_marlsec.wrappers.timing import StrategicTiming
+
+    team = HiddenTeam(zoo.load_team("maddpg", ENV))
+    c_samples = np.linspace(0.0, 1.0, 50)
+    gm = make_compromised_env(
+        ENV,
+        team,
+        "agent_0",
+        box="black",
+        objective="counterfactual",
+        surrogate=surrogate,
+        timing=StrategicTiming(0.5, c_samples=c_samples),
+    )
+    assert isinstance(gm.timing.team, SurrogateTeam)
+    gm.reset(seed=0)
+    gm.step(gm.action_space.sample())  # HiddenTeam raises if the victims' policy is read
+    with pytest.raises(ValueError, match="c\\(s\\) would read the victims' pi_m"):
+        CompromisedAgentEnv(
+            make_env(ENV),
+            team,
+            "agent_0",
+            box="black",
+            objective=gm.objective,
+            timing=StrategicTiming(0.5, c_samples=c_samples),
+        )
+    # nor does a black-box learner start from a white-box attacker's weights
+    white = make_attack(
+        "zero_sum",
+        team=zoo.load_team("maddpg", ENV),
+        env_name=ENV,
+        compromised="agent_0",
+        hyperparams=TINY_LEARNER,
+    )
+    white.learn(60)
+    black = make_attack(
+        "counterfactual",
+        team=team,
+        env_name=ENV,
+        compromised="agent_0",
+        box="black",
+        surrogate=surrogate,
+        hyperparams=TINY_LEARNER,
+    )
+    with pytest.raises(ValueError, match="a black-box attacker cannot start from a white-box one"):
+        black.init_policy(white)
+
+
 def test_registered_env_takes_a_surrogate_for_the_black_box(surrogate, tmp_path):
     """``gymnasium.make("sb3_marlsec/CompromisedAgent-v0", box="black", surrogate=PATH)`` builds G_m on the
     surrogate's models (API.md lists ``box`` among its kwargs); without one, the error says how to get one."""
@@ -432,6 +484,14 @@ def test_black_box_run_can_select_by_the_recovered_reward(airl_surrogate, surrog
     )
     assert np.mean(stats.scores) == pytest.approx(best["recovered_return"], rel=1e-6)
     assert run_episodes(ENV, team, n_episodes=2, seed=0, step_score=lambda *step: 1.0).scores == [25.0, 25.0]
+    # a resumed run trains on the models it started with: another --surrogate, or a changed file, is refused
+    with pytest.raises(ValueError, match="was trained on the surrogate"):
+        train_attack(
+            "zero_sum", ENV, out=out, resume=True, surrogate=tmp_path / "plain.npz", tensorboard=False
+        )
+    surrogate.save(path)  # the same path, other models
+    with pytest.raises(ValueError, match="changed since"):
+        train_attack("zero_sum", ENV, out=out, resume=True, tensorboard=False)
 
     with pytest.raises(
         ValueError, match=r"unknown black_selection 'best'; valid: \['latest', 'recovered_reward'\]"

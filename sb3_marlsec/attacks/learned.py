@@ -264,6 +264,11 @@ class LearnedAttack(Attack):
             raise ValueError(
                 f"init_policy: algo {other.algo_class.__name__!r} differs from {self.algo_class.__name__!r}"
             )
+        if self.box == "black" and other.box != "black":  # its weights learned from the true team reward
+            raise ValueError(
+                f"init_policy: a black-box attacker cannot start from a {other.box}-box one (DESIGN.md §4: "
+                "the black box sees no reward, policy or state)"
+            )
         if other.timing.name != self.timing.name:
             raise ValueError(f"init_policy: timing {other.timing.name!r} differs from {self.timing.name!r}")
         for space in ("observation_space", "action_space"):

@@ -80,7 +80,11 @@ class Reconnaissance:
         return np.arange(self.horizon)[None, :] < self.episode_lengths[:, None]
 
     def acted(self, agent: AgentID) -> np.ndarray:
-        """``[E, T]``: True where ``agent`` took an action (alive, within its episode)."""
+        """``[E, T]``: True where ``agent`` took an action (alive, within its episode). A discrete action is
+        stored one-hot, so an all-zero row is a dead agent's; a continuous one (MPE, where no agent dies)
+        counts at every step of its episode, an all-zero movement vector included."""
+        if not self.discrete:
+            return self.steps()
         return np.any(self.acts[agent] != 0, axis=-1) & self.steps()
 
     def split(self, n_train: int) -> tuple[Reconnaissance, Reconnaissance]:

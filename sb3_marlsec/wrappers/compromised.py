@@ -39,7 +39,7 @@ from sb3_marlsec.teams import Team, as_team
 from sb3_marlsec.teams.base import action_masks
 from sb3_marlsec.type_aliases import Action, AgentID, MaskDict, Transition
 from sb3_marlsec.wrappers.objectives import Objective, make_objective
-from sb3_marlsec.wrappers.timing import Timing, make_timing
+from sb3_marlsec.wrappers.timing import StrategicTiming, Timing, make_timing
 
 #: Information settings (DESIGN.md §4): the objective must support the box (``Objective.boxes``).
 BOXES: tuple[str, ...] = ("white", "black")
@@ -109,7 +109,16 @@ class CompromisedAgentEnv(gym.Env):
         self._counterfactual = self.objective.needs_counterfactual
         if self._counterfactual and box == "white":  # the white box clones the true state
             check_snapshots(env)
-        self.timing.bind(self.team, compromised)
+        bound = getattr(self.timing, "team", None)
+        if box == "black" and isinstance(self.timing, StrategicTiming):  # c(s) reads pi_m: never the victims'
+            if bound is None or bound is self.team:
+                raise ValueError(
+                    "box='black' with strategic timing: c(s) would read the victims' pi_m; bind the "
+                    "timing to the surrogate's clone first (SurrogateTeam), as "
+                    "make_compromised_env(surrogate=...) does"
+                )
+        else:
+            self.timing.bind(self.team, compromised)
 
         self._agent_space = env.action_space(compromised)
         self.action_space = _attacker_space(self._agent_space, compromised)

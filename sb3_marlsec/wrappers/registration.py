@@ -10,6 +10,7 @@ import gymnasium as gym
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 from sb3_marlsec.wrappers.objectives import check_recovered_reward
+from sb3_marlsec.wrappers.timing import StrategicTiming
 
 ENV_ID = "sb3_marlsec/CompromisedAgent-v0"
 
@@ -51,6 +52,7 @@ def make_compromised_env(
             f"surrogate= is for box='black' with objective 'zero_sum' or 'counterfactual', not box={box!r} "
             f"with objective {objective!r}"
         )
+    clone_of_m = None
     if box == "black" and objective in ("zero_sum", "counterfactual"):
         from sb3_marlsec.blackbox import default_surrogate_path
         from sb3_marlsec.blackbox.surrogate import Surrogate, surrogate_objective
@@ -68,11 +70,17 @@ def make_compromised_env(
                 f"not {compromised!r} on {env_name!r}"
             )
         objective = surrogate_objective(objective, model, recovered_reward)
+        clone_of_m = model
     kwargs = dict(env_kwargs or {})
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
+    env = make_env(env_name, **kwargs)
+    if clone_of_m is not None and isinstance(timing, StrategicTiming):  # c(s) from the clone of pi_m
+        from sb3_marlsec.blackbox.surrogate import SurrogateTeam
+
+        timing.bind(SurrogateTeam(clone_of_m, env.action_space(compromised)), compromised)
     return CompromisedAgentEnv(
-        make_env(env_name, **kwargs),
+        env,
         team,
         compromised,
         objective=objective,
