@@ -441,8 +441,10 @@ def train_attack(
     base_wall, last_evaluated = 0.0, None
     if resume and (out / "checkpoint.zip").exists():
         learner = instance.algo_class.load(out / "checkpoint.zip", env=instance.gm, device="cpu")
-        if isinstance(learner, OffPolicyAlgorithm) and (out / "replay_buffer.pkl").exists():
-            learner.load_replay_buffer(out / "replay_buffer.pkl")
+        if isinstance(learner, OffPolicyAlgorithm):
+            if (out / "replay_buffer.pkl").exists():
+                learner.load_replay_buffer(out / "replay_buffer.pkl")
+            _check_buffer(learner, out)
         instance.learner = learner
         instance.num_timesteps = learner.num_timesteps
         last = _last_record(out / "evaluations.jsonl")
@@ -475,6 +477,21 @@ def train_attack(
     return AttackRunResult(
         out, instance, instance.num_timesteps, base_wall + time.perf_counter() - started, evaluate.best
     )
+
+
+def _check_buffer(learner: OffPolicyAlgorithm, out: Path) -> None:
+    """Say so where the replay buffer is not the checkpoint's (a kill between the two files, or no buffer
+    file): the run resumes with what there is, which is not the uninterrupted run's data."""
+    buffer = learner.replay_buffer
+    have = 0 if buffer is None else buffer.size() * buffer.n_envs
+    expected = min(learner.num_timesteps, learner.buffer_size)
+    # a checkpoint from a callback lacks the step being taken (SB3 stores it after the callback)
+    if not expected - 1 <= have <= expected:
+        print(
+            f"marlsec train: {str(out / 'replay_buffer.pkl')!r} holds {have} transitions where the "
+            f"checkpoint ({learner.num_timesteps} steps) had {expected}: resuming with them",
+            file=sys.stderr,
+        )
 
 
 def _last_record(path: Path) -> dict[str, Any] | None:

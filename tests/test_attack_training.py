@@ -120,7 +120,7 @@ def test_interrupted_run_is_checkpointed_and_resumes(tmp_path, monkeypatch):
     assert result.num_timesteps == 400
 
 
-def test_a_signal_stops_at_the_next_step_with_consistent_files(tmp_path, monkeypatch):
+def test_a_signal_stops_at_the_next_step_with_consistent_files(tmp_path, monkeypatch, capsys):
     # SIGTERM mid-run: the run stops at the next learner step, after that step's own evaluation and
     # checkpoint; the files agree on the step count and a resumed run loses no evaluation
     out = tmp_path / "run"
@@ -138,7 +138,10 @@ def test_a_signal_stops_at_the_next_step_with_consistent_files(tmp_path, monkeyp
     assert saved.num_timesteps == 130 and json.loads((out / "best.json").read_text())["timesteps"] == 100
     assert load_attack(out / "best_attack.npz").num_timesteps == 100  # the evaluation at 100 wrote it
     monkeypatch.setattr(attack_training._RunCallback, "_on_step", original)
+    (out / "replay_buffer.pkl").unlink()  # as a kill between the checkpoint's files could leave it
+    capsys.readouterr()
     result = train_attack("zero_sum", ENV, out=out, resume=True, tensorboard=False)
+    assert "holds 0 transitions where the checkpoint (130 steps) had 130" in capsys.readouterr().err
     assert result.num_timesteps == 300
     steps = [json.loads(line)["timesteps"] for line in (out / "evaluations.jsonl").read_text().splitlines()]
     assert steps == [100, 200, 300]
