@@ -345,6 +345,23 @@ def test_train_team_cli_checkpoints_and_resumes(tmp_path, capsys):
     assert isinstance(Team.load(out / "team.npz"), MADDPGTeam)
 
 
+def train_team_argv(out, *extra):
+    """``marlsec train-team`` on simple_spread_v3 for 400 steps into ``out``, no TensorBoard."""
+    return [
+        "train-team",
+        "--algo",
+        "maddpg",
+        "--env",
+        "simple_spread_v3",
+        "--timesteps",
+        "400",
+        "--out",
+        str(out),
+        "--no-tensorboard",
+        *extra,
+    ]
+
+
 def test_interrupted_training_keeps_its_checkpoint(tmp_path, monkeypatch, capsys):
     out = tmp_path / "run"
     hp = [
@@ -361,20 +378,7 @@ def test_interrupted_training_keeps_its_checkpoint(tmp_path, monkeypatch, capsys
         return original(self, batch)
 
     monkeypatch.setattr(MADDPG, "train_step", interrupt_after_three)
-    argv = [
-        "train-team",
-        "--algo",
-        "maddpg",
-        "--env",
-        "simple_spread_v3",
-        "--timesteps",
-        "400",
-        "--out",
-        str(out),
-        "--no-tensorboard",
-        "--hp",
-        *hp,
-    ]
+    argv = train_team_argv(out, "--hp", *hp)
     assert main(argv) == 130 and "--resume" in capsys.readouterr().err
     saved = MADDPG.load(out / "checkpoint.pt")
     assert 0 < saved.num_timesteps < 400 and saved.num_updates == 3
@@ -405,20 +409,7 @@ def test_a_signal_stops_training_at_a_round_boundary_and_resume_is_exact(tmp_pat
         f"{k}={v}" for k, v in {**TINY, "eval_freq": 100, "eval_episodes": 2, "checkpoint_freq": 1000}.items()
     ]
 
-    def argv(out, *extra):
-        return [
-            "train-team",
-            "--algo",
-            "maddpg",
-            "--env",
-            "simple_spread_v3",
-            "--timesteps",
-            "400",
-            "--out",
-            str(out),
-            "--no-tensorboard",
-            *extra,
-        ]
+    argv = train_team_argv
 
     assert main(argv(tmp_path / "straight", "--hp", *hp)) == 0
     calls = {"n": 0}
