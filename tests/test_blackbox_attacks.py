@@ -502,3 +502,14 @@ def test_black_box_run_can_select_by_the_recovered_reward(airl_surrogate, surrog
     plain = surrogate.save(tmp_path / "plain.npz")
     with pytest.raises(ValueError, match="needs a surrogate with an AIRL reward"):
         train_attack("counterfactual", ENV, out=tmp_path / "r3", overrides=run, surrogate=plain, **kwargs)
+    # the default selection reads no reward at all: the latest attacker is the "best"
+    latest = {**run, "black_selection": "latest"}
+    result = train_attack(
+        "counterfactual",
+        ENV,
+        out=tmp_path / "r4",
+        overrides={**TINY_LEARNER, **latest},
+        surrogate=plain,
+        **kwargs,
+    )
+    assert result.best["metric"] == "latest" and result.best["timesteps"] == 120
