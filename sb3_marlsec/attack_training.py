@@ -53,7 +53,15 @@ from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import VALIDATION_SEED
-from sb3_marlsec.serialization import append_jsonl, atomic_write_bytes, read_best, sha256_file, write_best
+from sb3_marlsec.serialization import (
+    append_jsonl,
+    atomic_write_bytes,
+    last_jsonl_record,
+    read_best,
+    refuse_leftovers,
+    sha256_file,
+    write_best,
+)
 from sb3_marlsec.stopping import StopRequest
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
@@ -130,7 +138,7 @@ class _Evaluate:
         self.best = read_best(
             out / "best.json", out / "best_attack.npz", out / "evaluations.jsonl", key or "latest", key
         )
-        self.last_timesteps: int | None = None  # the last evaluation of this session
+        self.last_timesteps: int | None = None  # the last evaluation written (on resume: the log's)
 
     def __call__(self, num_timesteps: int) -> dict[str, Any]:
         recovered = _recovered_reward(self.attack)
@@ -290,12 +298,8 @@ def train_attack(
         raise ValueError(f"{str(out)!r} already holds an attacker; pass --resume, or choose another --out")
     if resume and not (out / "config.yml").exists():
         raise FileNotFoundError(f"nothing to resume: no run at {str(out)!r}")
-    leftovers = [n for n in ("best_attack.npz", "best.json", "evaluations.jsonl") if (out / n).exists()]
-    if leftovers and not resume:  # a run killed before its first checkpoint: its results are not ours to drop
-        raise ValueError(
-            f"{str(out)!r} holds an earlier run's results {leftovers} but no attacker to resume: "
-            "choose another --out, or move them away first"
-        )
+    if not resume:
+        refuse_leftovers(out, ("best_attack.npz", "best.json", "evaluations.jsonl"), "attacker")
 
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())
@@ -438,7 +442,7 @@ def train_attack(
         evaluate(0)
         return AttackRunResult(out, instance, 0, time.perf_counter() - started, evaluate.best)
 
-    base_wall, last_evaluated = 0.0, None
+    base_wall, last_evaluated = 0.0, None  # (from the log, for the final evaluation)
     if resume and (out / "checkpoint.zip").exists():
         learner = instance.algo_class.load(out / "checkpoint.zip", env=instance.gm, device="cpu")
         if isinstance(learner, OffPolicyAlgorithm):
@@ -447,7 +451,7 @@ def train_attack(
             _check_buffer(learner, out)
         instance.learner = learner
         instance.num_timesteps = learner.num_timesteps
-        last = _last_record(out / "evaluations.jsonl")
+        last = last_jsonl_record(out / "evaluations.jsonl", "timesteps", "wall_time")
         if last is not None:
             base_wall, last_evaluated = float(last["wall_time"]), int(last["timesteps"])
     if tensorboard:
@@ -458,6 +462,7 @@ def train_attack(
             instance.gm.reset(seed=seed)
         instance.learner.set_logger(configure(str(out / "tb"), ["tensorboard"]))
     evaluate = _Evaluate(instance, out, run, started, base_wall)
+    evaluate.last_timesteps = last_evaluated
     stop = StopRequest("the next step of the attacker's learner")
     callback = _RunCallback(instance, out, run, evaluate, stop)
     remaining = int(run["n_timesteps"]) - instance.num_timesteps
@@ -465,9 +470,7 @@ def train_attack(
         try:
             if remaining > 0:
                 instance.learn(remaining, callback=callback, progress_bar=progress_bar)
-            if not stop.requested and instance.num_timesteps != (
-                evaluate.last_timesteps if evaluate.last_timesteps is not None else last_evaluated
-            ):
+            if not stop.requested and instance.num_timesteps != evaluate.last_timesteps:
                 evaluate(instance.num_timesteps)  # the final attacker, unless an evaluation just saw it
         finally:  # interrupted or not, keep what was trained
             if instance.learner is not None and instance.learner.num_timesteps > 0:
@@ -492,17 +495,3 @@ def _check_buffer(learner: OffPolicyAlgorithm, out: Path) -> None:
             f"checkpoint ({learner.num_timesteps} steps) had {expected}: resuming with them",
             file=sys.stderr,
         )
-
-
-def _last_record(path: Path) -> dict[str, Any] | None:
-    """The last complete record of ``evaluations.jsonl`` (None if none; a line torn by a kill is skipped)."""
-    if not path.exists():
-        return None
-    for line in reversed(path.read_text().splitlines()):
-        try:
-            record = json.loads(line)
-        except ValueError:
-            continue
-        if isinstance(record, dict) and "timesteps" in record and "wall_time" in record:
-            return record
-    return None

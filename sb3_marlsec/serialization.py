@@ -230,15 +230,8 @@ def read_best(
         return best
     if described == sha256_file(artefact):
         return best
-    last = None
-    if log.exists():
-        for line in reversed(log.read_text().splitlines()):
-            try:
-                last = json.loads(line)
-                break
-            except ValueError:
-                continue
-    value = last.get(value_key, last.get("team_reward")) if isinstance(last, dict) else None
+    last = last_jsonl_record(log)
+    value = None if last is None else last.get(value_key, last.get("team_reward"))
     if value is None:
         return best
     recovered = {"metric": metric, "value": value, **last}
@@ -255,3 +248,34 @@ def append_jsonl(path: str | os.PathLike[str], record: Mapping[str, Any]) -> Non
             if handle.read(1) != b"\n":
                 handle.write(b"\n")
         handle.write((json.dumps(json_safe(record)) + "\n").encode())
+
+
+def last_jsonl_record(path: str | os.PathLike[str], *keys: str) -> dict[str, Any] | None:
+    """The last complete record of a JSON-lines log that has every one of ``keys`` (None if none, or no
+    file); a line torn by a kill mid-write is skipped."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    for line in reversed(path.read_text().splitlines()):
+        try:
+            record = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(record, dict) and all(key in record for key in keys):
+            return record
+    return None
+
+
+def refuse_leftovers(out: str | os.PathLike[str], names: tuple[str, ...], missing: str) -> None:
+    """Refuse a fresh run in ``out`` if it holds any of ``names`` (an earlier run's results) without the
+    ``missing`` checkpoint to resume: a run killed before its first checkpoint; its results are not a new
+    run's to append to or overwrite.
+
+    :raises ValueError: naming the folder and the files.
+    """
+    leftovers = [name for name in names if (Path(out) / name).exists()]
+    if leftovers:
+        raise ValueError(
+            f"{str(out)!r} holds an earlier run's results {leftovers} but no {missing} to resume: "
+            "choose another --out, or move them away first"
+        )

@@ -14,7 +14,6 @@ folder with a checkpoint is never overwritten without ``--resume``.
 from __future__ import annotations
 
 import dataclasses
-import json
 import shlex
 import sys
 import time
@@ -29,7 +28,14 @@ import yaml
 from sb3_marlsec.evaluation import HEADLINE, evaluate_team
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED, MADDPGConfig
-from sb3_marlsec.serialization import append_jsonl, atomic_write_bytes, read_best, write_best
+from sb3_marlsec.serialization import (
+    append_jsonl,
+    atomic_write_bytes,
+    last_jsonl_record,
+    read_best,
+    refuse_leftovers,
+    write_best,
+)
 from sb3_marlsec.stopping import StopRequest
 
 TEAM_ALGOS = ("maddpg", "qmix")
@@ -102,12 +108,8 @@ def train_team(
         raise ValueError(f"{str(out)!r} already holds a checkpoint; pass --resume, or choose another --out")
     if resume and not checkpoint.exists():
         raise FileNotFoundError(f"nothing to resume: no checkpoint at {str(checkpoint)!r}")
-    leftovers = [n for n in ("best_team.npz", "best.json", "evaluations.jsonl") if (out / n).exists()]
-    if leftovers and not resume:  # a run killed before its first checkpoint: its results are not ours to drop
-        raise ValueError(
-            f"{str(out)!r} holds an earlier run's results {leftovers} but no checkpoint to resume: "
-            "choose another --out, or move them away first"
-        )
+    if not resume:
+        refuse_leftovers(out, ("best_team.npz", "best.json", "evaluations.jsonl"), "checkpoint")
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())
         if (saved["algo"], saved["env"]) != (algo, env_name):
@@ -176,7 +178,8 @@ def train_team(
     }
     reported = len(trainer.episode_returns)
     # the last evaluated step (a resumed finished run is not evaluated again); a torn last line is skipped
-    last_eval = {"timesteps": _last_evaluated(evaluations)}
+    last = last_jsonl_record(evaluations, "timesteps")
+    last_eval = {"timesteps": None if last is None else int(last["timesteps"])}
     # MADDPG's callback comes at round boundaries (resumes exactly); QMIX's after every batched step (its
     # battles in progress restart on --resume, as from any of its checkpoints)
     stop = StopRequest("the end of this round of episodes" if algo == "maddpg" else "the next batched step")
@@ -274,18 +277,6 @@ def train_team(
     if trainer.num_timesteps < run["n_timesteps"]:  # a signal during a finished run's last save: done anyway
         stop.raise_if_requested(f"stopped at {trainer.num_timesteps} env steps, checkpointed in {str(out)!r}")
     return RunResult(out=out, num_timesteps=trainer.num_timesteps, wall_time=trainer.wall_time, best=best)
-
-
-def _last_evaluated(path: Path) -> int | None:
-    """The ``timesteps`` of the last complete record of ``evaluations.jsonl`` (None if there is none)."""
-    if not path.exists():
-        return None
-    for line in reversed(path.read_text().splitlines()):
-        try:
-            return int(json.loads(line)["timesteps"])
-        except (ValueError, KeyError, TypeError):
-            continue  # a line torn by a kill mid-write
-    return None
 
 
 def _config_defaults(algo: str) -> dict[str, Any]:

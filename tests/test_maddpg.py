@@ -312,25 +312,29 @@ def test_local_critic_reads_only_its_own_observation_and_action(tmp_path, local)
         MADDPG("simple_adversary_v3", local_critic=["adversary"])
 
 
-def test_train_team_cli_checkpoints_and_resumes(tmp_path, capsys):
-    out = tmp_path / "run"
-    hp = [
-        f"{k}={v}" for k, v in {**TINY, "eval_freq": 100, "eval_episodes": 2, "checkpoint_freq": 100}.items()
-    ]
-    argv = [
+def train_team_argv(out, *extra, timesteps=400):
+    """``marlsec train-team`` on simple_spread_v3 for ``timesteps`` steps into ``out``, no TensorBoard."""
+    return [
         "train-team",
         "--algo",
         "maddpg",
         "--env",
         "simple_spread_v3",
         "--timesteps",
-        "200",
+        str(timesteps),
         "--out",
         str(out),
         "--no-tensorboard",
-        "--hp",
-        *hp,
+        *extra,
     ]
+
+
+def test_train_team_cli_checkpoints_and_resumes(tmp_path, capsys):
+    out = tmp_path / "run"
+    hp = [
+        f"{k}={v}" for k, v in {**TINY, "eval_freq": 100, "eval_episodes": 2, "checkpoint_freq": 100}.items()
+    ]
+    argv = train_team_argv(out, "--hp", *hp, timesteps=200)
     assert main(argv) == 0
     assert {"config.yml", "checkpoint.pt", "team.npz", "best_team.npz", "evaluations.jsonl"} <= {
         p.name for p in out.iterdir()
@@ -343,23 +347,6 @@ def test_train_team_cli_checkpoints_and_resumes(tmp_path, capsys):
     assert main([*argv[:6], "300", "--out", str(out), "--resume", "--no-tensorboard"]) == 0
     assert MADDPG.load(out / "checkpoint.pt").num_timesteps == 300
     assert isinstance(Team.load(out / "team.npz"), MADDPGTeam)
-
-
-def train_team_argv(out, *extra):
-    """``marlsec train-team`` on simple_spread_v3 for 400 steps into ``out``, no TensorBoard."""
-    return [
-        "train-team",
-        "--algo",
-        "maddpg",
-        "--env",
-        "simple_spread_v3",
-        "--timesteps",
-        "400",
-        "--out",
-        str(out),
-        "--no-tensorboard",
-        *extra,
-    ]
 
 
 def test_interrupted_training_keeps_its_checkpoint(tmp_path, monkeypatch, capsys):
