@@ -49,10 +49,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _seed(text: str) -> int:
-    try:
-        seed = int(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {text!r}") from err
+    seed = int(text) if text.strip().isdigit() else -1  # "-1", "x", "1.5": all refused alike
     if seed < 0:
         raise argparse.ArgumentTypeError(f"seed must be a non-negative integer, got {text!r}")
     return seed

@@ -46,7 +46,7 @@ def drop_ci(clean: Sequence[float], attacked: Sequence[float], confidence: float
     if c.shape != a.shape:
         raise ValueError(f"paired episodes needed: {c.size} clean, {a.size} attacked")
     big_c, d = float(c.mean()), c - a
-    big_d = float(d.mean())
+    big_d = big_c - float(a.mean())  # the drop as defined (DESIGN.md §5), to the last bit
     influence = (d - big_d) / abs(big_c) - big_d * np.sign(big_c) * (c - big_c) / big_c**2
     spread = mean_ci(influence, confidence)
     return MeanCI(big_d / abs(big_c), spread.half_width, spread.n)
@@ -89,8 +89,8 @@ def evaluate_attack(
     for rate, stats in rows:
         drop = half = None
         if clean:
-            drop = (clean - float(np.mean(stats.team_reward))) / abs(clean)
-            half = drop_ci(clean_returns, stats.team_reward).half_width
+            estimate = drop_ci(clean_returns, stats.team_reward)
+            drop, half = estimate.mean, estimate.half_width
         results.append(
             RateResult(
                 rate=rate,
