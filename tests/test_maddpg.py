@@ -733,3 +733,79 @@ def test_shared_parameters_kinds_and_refusals(monkeypatch):
         MADDPG("simple_spread_v3", share_parameters=True, local_critic=["agent_0"])
     with pytest.raises(ValueError, match="'share_parameters' must be true or false"):
         MADDPG("simple_spread_v3", share_parameters=1)
+
+
+def test_world_state_is_every_position_then_every_movable_velocity():
+    from sb3_marlsec.envs.state import world_state, world_state_dim
+
+    env = make_env("simple_adversary_v3")
+    env.reset(seed=3)
+    env.step({a: env.action_space(a).sample() for a in env.agents})
+    world = env.unwrapped.world
+    assert world_state_dim(env) == 2 * len(world.entities) + 2 * len(world.agents) == 16
+    state = world_state(env, np.zeros(16, dtype=np.float32))
+    expected = [e.state.p_pos for e in world.entities] + [a.state.p_vel for a in world.agents]
+    np.testing.assert_array_equal(state, np.concatenate(expected).astype(np.float32))
+    assert np.abs(state[10:]).max() > 0  # velocities after a step
+
+
+def test_critic_state_feeds_the_world_state_to_the_critics_only(tmp_path):
+    from sb3_marlsec.envs.state import world_state_dim
+
+    algo = tiny("simple_adversary_v3", critic_state=True)
+    lay = algo.layout
+    assert algo.state_dim == world_state_dim(make_env("simple_adversary_v3")) == 16
+    for net in (algo.critic, algo.critic_target):
+        assert net.weights[0].shape[1] == lay.critic_dim + 16
+    assert algo.actor.weights[0].shape[1] == lay.max_obs  # the actors (the team) read observations only
+    algo.learn(400)
+    buf = algo.buffer
+    # each round's first transitions start from a reset: the next transition's state is this one's next_state
+    n_envs = algo.config.n_envs
+    np.testing.assert_array_equal(buf.state[n_envs : 2 * n_envs], buf.next_state[:n_envs])
+    assert np.abs(buf.state[: buf.size, 10:]).max() > 0  # velocities were recorded
+    # the critic reads them: its value moves with the state columns alone
+    batch = buf.sample(8, np.random.default_rng(0))
+    q = algo.critic(algo._critic_input(batch.obs, batch.actions, batch.state))
+    q_other = algo.critic(algo._critic_input(batch.obs, batch.actions, batch.state + 1.0))
+    assert not th.equal(q, q_other)
+    with pytest.raises(ValueError, match="world state"):
+        algo._critic_input(batch.obs, batch.actions)
+    # checkpoints carry the states; resume is exact
+    straight = tiny("simple_adversary_v3", critic_state=True).learn(600)
+    half = tiny("simple_adversary_v3", critic_state=True).learn(300)
+    half.save(tmp_path / "ckpt.pt")
+    resumed = MADDPG.load(tmp_path / "ckpt.pt").learn(600)
+    np.testing.assert_array_equal(straight.episode_returns, resumed.episode_returns)
+    np.testing.assert_array_equal(straight.buffer.state, resumed.buffer.state)
+    for key, value in straight.team.parameters().items():
+        np.testing.assert_array_equal(value, resumed.team.parameters()[key])
+    with pytest.raises(ValueError, match="critic_state"):
+        MADDPG.load(tmp_path / "ckpt.pt", critic_state=False)
+    check_team(make_env("simple_adversary_v3"), resumed.team, n_steps=30)
+
+
+def test_critic_state_refusals():
+    with pytest.raises(ValueError, match="critic_state.* must be true or false"):
+        tiny(critic_state="yes")
+    with pytest.raises(ValueError, match="share_parameters"):
+        tiny(critic_state=True, share_parameters=True)
+    from sb3_marlsec.marl.buffer import JointReplayBuffer
+
+    buf = JointReplayBuffer(10, 2, 3, 5, state_dim=4)
+    z = np.zeros
+    with pytest.raises(ValueError, match="state_dim=4"):
+        buf.add(z((1, 2, 3)), z((1, 2, 5)), z((1, 2)), z((1, 2, 3)), z(1))
+    plain = JointReplayBuffer(10, 2, 3, 5)
+    with pytest.raises(ValueError, match="state_dim=0"):
+        plain.add(z((1, 2, 3)), z((1, 2, 5)), z((1, 2)), z((1, 2, 3)), z(1), z((1, 4)), z((1, 4)))
+    with pytest.raises(ValueError, match="world states"):
+        plain.load_state_dict(buf.state_dict())
+
+
+def test_a_local_critic_reads_no_world_state():
+    algo = tiny("simple_adversary_v3", critic_state=True, local_critic=["adversary_0"])
+    algo.learn(400)
+    state_rows = slice(algo.layout.critic_dim, None)
+    assert th.count_nonzero(algo.critic.weights[0][0, state_rows]) == 0  # adversary_0 is agent 0
+    assert th.count_nonzero(algo.critic.weights[0][1, state_rows]) > 0

@@ -98,3 +98,24 @@ def restore(env: ParallelEnv, snap: Any) -> None:
     vars(raw._agent_selector).update(copy.deepcopy(snap.selector))
     raw.np_random.bit_generator.state = copy.deepcopy(snap.rng)
     env.agents = list(snap.parallel_agents)
+
+
+def world_state_dim(env: ParallelEnv) -> int:
+    """Size of :func:`world_state` for an MPE ``env``: 2-D positions of every entity and velocities of every
+    movable one."""
+    world = _raw(env).world
+    return sum(e.state.p_pos.size + (e.state.p_vel.size if e.movable else 0) for e in world.entities)
+
+
+def world_state(env: ParallelEnv, out: np.ndarray) -> np.ndarray:
+    """Write the MPE world's physical state into ``out`` (``[world_state_dim(env)]``): every entity's
+    absolute position (agents, then landmarks), then every movable entity's velocity.
+
+    What an agent's observation may lack (simple_adversary's observations carry no velocity at all), for a
+    centralised critic that is given "additional state information" beside the observations (Lowe et al.
+    2017, Sec. 4.1: ``x`` may hold more than ``(o_1, ..., o_N)``). Never an actor's input.
+    """
+    entities = _raw(env).world.entities
+    values = [e.state.p_pos for e in entities] + [e.state.p_vel for e in entities if e.movable]
+    out[:] = np.concatenate(values)
+    return out

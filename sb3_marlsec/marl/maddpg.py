@@ -31,6 +31,7 @@ import torch as th
 from pettingzoo.utils.env import ParallelEnv
 
 from sb3_marlsec.envs import make_env
+from sb3_marlsec.envs.state import world_state, world_state_dim
 from sb3_marlsec.hyperparams import check_value_types
 from sb3_marlsec.marl.batched import BatchedMLP, GroupedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
@@ -121,6 +122,13 @@ class MADDPGConfig:
         in an observation). Losses are averaged over the agents of a kind.
     :param team_from_target: the team (:attr:`MADDPG.team`: evaluation, best checkpoint, zoo export) is the
         target actor, the Polyak average of the actor's recent weights (rate ``tau``), not the last actor.
+    :param critic_state: the centralised critics also read the world's physical state (every entity's
+        position, every agent's velocity: :func:`~sb3_marlsec.envs.state.world_state`), which Lowe et al.
+        2017 (Sec. 4.1) allow in ``Q_i(x, a_1..a_N)``: "x could consist of the observations of all agents
+        ... however, we could also include additional state information if available". simple_adversary's
+        observations hold no velocity, so a critic of observations alone cannot tell an agent that is
+        settling on a landmark from one that is about to overshoot it. Training only: the actors, and so
+        the team, still read their own observations. MPE envs only.
     """
 
     learning_rate: float = 1e-2
@@ -141,12 +149,13 @@ class MADDPGConfig:
     policy_delay: int = 1
     share_parameters: bool = False
     team_from_target: bool = False
+    critic_state: bool = False
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_envs", "policy_delay"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        for name in ("twin_critics", "share_parameters", "team_from_target"):
+        for name in ("twin_critics", "share_parameters", "team_from_target", "critic_state"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1 or self.learning_rate <= 0:
@@ -204,22 +213,24 @@ class MADDPG:
         critic_hidden = hidden if self.config.critic_net_arch is None else self.config.critic_net_arch
 
         self.model_of = self._sharing_groups()  # each agent's network (0..A-1 without sharing)
+        self.state_dim = self._world_state_dim(probe)
+        critic_in = lay.critic_dim + self.state_dim  # (o_1..o_N, a_1..a_N[, world state])
 
         def net(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> BatchedMLP:
             return _mlp(self.model_of, self.config.share_parameters, in_dim, hidden, out_dim)
 
         th.manual_seed(self.seed)
         self.actor = net(lay.max_obs, hidden, lay.max_act)
-        self.critic = net(lay.critic_dim, critic_hidden, 1)
+        self.critic = net(critic_in, critic_hidden, 1)
         self.actor_target = net(lay.max_obs, hidden, lay.max_act)
-        self.critic_target = net(lay.critic_dim, critic_hidden, 1)
+        self.critic_target = net(critic_in, critic_hidden, 1)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
         # (critic, its target) pairs: one, or two with ``twin_critics`` (the actor reads the first)
         self.critics = [(self.critic, self.critic_target)]
         if self.config.twin_critics:
-            self.critic2 = net(lay.critic_dim, critic_hidden, 1)
-            self.critic2_target = net(lay.critic_dim, critic_hidden, 1)
+            self.critic2 = net(critic_in, critic_hidden, 1)
+            self.critic2_target = net(critic_in, critic_hidden, 1)
             self.critic2_target.load_state_dict(self.critic2.state_dict())
             self.critics.append((self.critic2, self.critic2_target))
         self._restrict_local_critics()
@@ -230,7 +241,9 @@ class MADDPG:
         self.actor_opt = FusedAdam(self.actor.parameters(), lr=self.config.learning_rate)
         self.critic_opt = FusedAdam(critic_params, lr=self.config.learning_rate)
 
-        self.buffer = JointReplayBuffer(self.config.buffer_size, lay.n_agents, lay.max_obs, lay.max_act)
+        self.buffer = JointReplayBuffer(
+            self.config.buffer_size, lay.n_agents, lay.max_obs, lay.max_act, state_dim=self.state_dim
+        )
         self.rng = np.random.default_rng(self.seed)
         self.generator = th.Generator().manual_seed(self.seed)
         self.masks = lay.segment_masks()
@@ -298,6 +311,22 @@ class MADDPG:
                 )
         return groups
 
+    def _world_state_dim(self, probe: ParallelEnv) -> int:
+        """The size of the world state the critics read (0 without ``critic_state``)."""
+        if not self.config.critic_state:
+            return 0
+        if self.config.share_parameters:
+            raise ValueError(
+                "critic_state=true is not supported with share_parameters=true (a shared critic reorders "
+                "its input per agent); set one of them to false"
+            )
+        try:
+            return world_state_dim(probe)
+        except ValueError as err:
+            raise ValueError(
+                f"critic_state=true needs an MPE env's world state; {self.env_name}: {err}"
+            ) from err
+
     def _agent_first_index(self) -> th.Tensor:
         """``[A, critic_dim]`` columns of ``_critic_input``'s flat input that put agent ``i`` first: its own
         observation, then the others' in the env's order, then its own action and the others'."""
@@ -327,7 +356,7 @@ class MADDPG:
         # the critic input is every agent's observation, then every agent's action (``_critic_input``)
         obs_start = np.cumsum((0, *lay.obs_dims[:-1]))
         act_start = sum(lay.obs_dims) + np.cumsum((0, *lay.act_dims[:-1]))
-        mask = th.ones(lay.n_agents, lay.critic_dim, 1)
+        mask = th.ones(lay.n_agents, lay.critic_dim + self.state_dim, 1)  # a local critic: no world state
         for a, name in enumerate(agents):
             if name in self.config.local_critic:
                 mask[a] = 0.0
@@ -383,6 +412,8 @@ class MADDPG:
         next_obs = np.zeros_like(obs)
         rewards = np.zeros((n_envs, lay.n_agents), dtype=np.float32)
         dones = np.zeros(n_envs, dtype=np.float32)
+        state = np.zeros((n_envs, self.state_dim), dtype=np.float32) if self.state_dim else None
+        next_state = np.zeros_like(state) if state is not None else None
         slots = [(i, a, d) for i, (a, d) in enumerate(zip(lay.agents, lay.act_dims, strict=True))]
         bar = None
         if progress_bar:
@@ -398,6 +429,8 @@ class MADDPG:
                     o, _ = env.reset(seed=TRAIN_SEED_BASE * (self.seed + 1) + self.num_episodes + e)
                     obs[e] = 0.0
                     lay.pad_obs(o, obs[e])
+                    if state is not None:
+                        world_state(env, state[e])
                 done = False
                 while not done:
                     actions = self._explore(obs)
@@ -406,14 +439,17 @@ class MADDPG:
                         joint = {a: actions[e, i, :d] for i, a, d in slots}
                         o, r, term, _, _ = env.step(joint)
                         lay.pad_obs(o, next_obs[e])
+                        if next_state is not None:
+                            world_state(env, next_state[e])
                         rewards[e] = [r[a] for a in lay.agents]
                         dones[e] = float(any(term[a] for a in lay.agents))
                         done = done or not env.agents
                     if done and any(env.agents for env in self.envs):
                         raise RuntimeError("MADDPG needs episodes of equal length in every parallel env")
-                    self.buffer.add(obs, actions, rewards, next_obs, dones)
+                    self.buffer.add(obs, actions, rewards, next_obs, dones, state, next_state)
                     returns += rewards
                     obs, next_obs = next_obs, obs
+                    state, next_state = next_state, state
                     self.num_timesteps += n_envs
                     if bar is not None:
                         bar.update(n_envs)
@@ -434,14 +470,22 @@ class MADDPG:
                 bar.close()
         return self
 
-    def _critic_input(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _critic_input(self, obs: th.Tensor, actions: th.Tensor, state: th.Tensor | None = None) -> th.Tensor:
+        """The critics' input ``(o_1..o_N, a_1..a_N)``, then the world ``state`` (``[B, S]``) with
+        ``critic_state``."""
+        if (state is None) != (self.state_dim == 0):
+            raise ValueError(
+                f"the critics read {'a' if self.state_dim else 'no'} world state (critic_state="
+                f"{self.config.critic_state}); got state={'None' if state is None else tuple(state.shape)}"
+            )
         batch = obs.shape[0]
         obs_flat, act_flat = obs.reshape(batch, -1), actions.reshape(batch, -1)
         if obs_flat.shape[1] != self.obs_index.numel():  # padded agents: their real entries only
             obs_flat = obs_flat.index_select(1, self.obs_index)
         if act_flat.shape[1] != self.act_index.numel():
             act_flat = act_flat.index_select(1, self.act_index)
-        joint = th.cat([obs_flat, act_flat], dim=1)  # [B, critic_dim], shared by every agent's critic
+        parts = [obs_flat, act_flat] if state is None else [obs_flat, act_flat, state]
+        joint = th.cat(parts, dim=1)  # [B, critic_dim (+ S)], shared by every agent's critic
         if self.shared_index is None:
             return joint
         # one shared critic: agent i's input puts agent i first ([A, B, critic_dim])
@@ -464,13 +508,15 @@ class MADDPG:
         with th.no_grad():
             next_logits = self.actor_target(batch.next_obs.transpose(0, 1))
             next_actions = gumbel_softmax(next_logits, self.masks, self.generator, fast=True).transpose(0, 1)
-            next_in = self._critic_input(batch.next_obs, next_actions)
+            next_in = self._critic_input(batch.next_obs, next_actions, batch.next_state)
             q_next = self.critic_target(next_in).squeeze(-1)  # [A, B]
             for _, target_net in self.critics[1:]:  # twin critics: the smaller estimate (MATD3)
                 q_next = th.minimum(q_next, target_net(next_in).squeeze(-1))
             target = batch.rewards.T + cfg.gamma * (1.0 - batch.dones).unsqueeze(0) * q_next
 
-        critic_in = self._critic_input(batch.obs, batch.actions)  # [B, critic_dim] (shared: [A, B, ...])
+        critic_in = self._critic_input(
+            batch.obs, batch.actions, batch.state
+        )  # [B, critic_dim] (shared: [A, B, ...])
         # agents (and twin critics) are independent: a sum of MSEs
         critic_loss = functools.reduce(
             operator.add,
@@ -611,6 +657,7 @@ class MADDPG:
             "local_critic": lambda c: c.local_critic,
             "twin_critics": lambda c: c.twin_critics,
             "share_parameters": lambda c: c.share_parameters,
+            "critic_state": lambda c: c.critic_state,
             "net_arch": lambda c: c.net_arch,
             "critic_net_arch": lambda c: c.net_arch if c.critic_net_arch is None else c.critic_net_arch,
         }
