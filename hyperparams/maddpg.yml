@@ -34,4 +34,14 @@ simple_spread_v3:
   policy_delay: 2
   n_timesteps: 4000000
 simple_adversary_v3:
-  train_freq: 20
+  # Session 22: the critics also read the world state (critic_state: simple_adversary's observations carry no
+  # velocity), with the original update rate, slow targets (tau 1e-3), twin critics and the team taken from the
+  # target actors. Seed 0: validation 0.150 at 1.0M steps (the same without critic_state: 0.165-0.168 from 400k
+  # on); the zoo's team since session 22 (0.166 on its 1000 test episodes). The zoo's team before it (sessions
+  # 6-21, 0.223) came from `train_freq: 20` with the defaults above.
+  n_timesteps: 1200000
+  train_freq: 100
+  tau: 0.001
+  twin_critics: true
+  team_from_target: true
+  critic_state: true
