@@ -799,6 +799,10 @@ def test_critic_state_refusals():
     plain = JointReplayBuffer(10, 2, 3, 5)
     with pytest.raises(ValueError, match="state_dim=0"):
         plain.add(z((1, 2, 3)), z((1, 2, 5)), z((1, 2)), z((1, 2, 3)), z(1), z((1, 4)), z((1, 4)))
+    with pytest.raises(ValueError, match="state_dim=0"):  # a lone state is refused too, not dropped
+        plain.add(z((1, 2, 3)), z((1, 2, 5)), z((1, 2)), z((1, 2, 3)), z(1), z((1, 4)))
+    with pytest.raises(ValueError, match="state_dim=4"):
+        buf.add(z((1, 2, 3)), z((1, 2, 5)), z((1, 2)), z((1, 2, 3)), z(1), z((1, 4)))
     with pytest.raises(ValueError, match="world states"):
         plain.load_state_dict(buf.state_dict())
 
@@ -809,3 +813,32 @@ def test_a_local_critic_reads_no_world_state():
     state_rows = slice(algo.layout.critic_dim, None)
     assert th.count_nonzero(algo.critic.weights[0][0, state_rows]) == 0  # adversary_0 is agent 0
     assert th.count_nonzero(algo.critic.weights[0][1, state_rows]) > 0
+
+
+def test_critic_state_rows_are_the_states_of_their_observations():
+    # simple_spread's observation starts with the agent's own velocity and position: each stored state row
+    # must hold exactly those of the observation it was stored with (and next_state those of next_obs)
+    algo = tiny("simple_spread_v3", critic_state=True, n_envs=3, buffer_size=250).learn(900)  # wraps
+    buf, n = algo.buffer, algo.buffer.size
+    assert n == 250
+    for obs, state in ((buf.obs[:n], buf.state[:n]), (buf.next_obs[:n], buf.next_state[:n])):
+        for a in range(3):
+            np.testing.assert_array_equal(state[:, 2 * a : 2 * a + 2], obs[:, a, 2:4])  # positions
+            np.testing.assert_array_equal(state[:, 12 + 2 * a : 14 + 2 * a], obs[:, a, 0:2])  # velocities
+
+
+def test_critic_state_the_target_reads_next_state_and_the_critic_state():
+    algo = tiny("simple_adversary_v3", critic_state=True, twin_critics=True).learn(400)
+    seen = {}
+    for name in ("critic", "critic_target", "critic2", "critic2_target"):
+        getattr(algo, name).register_forward_pre_hook(
+            lambda _m, args, name=name: seen.setdefault(name, args[0])
+        )
+    batch = algo.buffer.sample(16, np.random.default_rng(1))
+    algo.train_step(batch)
+    rows = slice(algo.layout.critic_dim, None)
+    for name in ("critic_target", "critic2_target"):
+        np.testing.assert_array_equal(seen[name][..., rows], batch.next_state)
+    for name in ("critic", "critic2"):
+        np.testing.assert_array_equal(seen[name][..., rows], batch.state)
+    assert not th.equal(batch.state, batch.next_state)

@@ -73,10 +73,13 @@ class JointReplayBuffer:
     ) -> None:
         """Add a batch of transitions (leading dimension: parallel envs); ``state``/``next_state`` exactly
         when the buffer stores them."""
-        if (state is None or next_state is None) != (self.state is None):
+        given = (state is not None, next_state is not None)
+        if given != (self.state is not None,) * 2:
             raise ValueError(
                 f"this buffer stores {'a' if self.state_dim else 'no'} world state (state_dim="
-                f"{self.state_dim}); pass state and next_state {'both' if self.state_dim else 'neither'}"
+                f"{self.state_dim}); pass state and next_state {'both' if self.state_dim else 'neither'}, "
+                f"got state={'an array' if given[0] else 'None'}, "
+                f"next_state={'an array' if given[1] else 'None'}"
             )
         n = obs.shape[0]
         idx = (self.pos + np.arange(n)) % self.capacity

@@ -123,7 +123,8 @@ class MADDPGConfig:
     :param team_from_target: the team (:attr:`MADDPG.team`: evaluation, best checkpoint, zoo export) is the
         target actor, the Polyak average of the actor's recent weights (rate ``tau``), not the last actor.
     :param critic_state: the centralised critics also read the world's physical state (every entity's
-        position, every agent's velocity: :func:`~sb3_marlsec.envs.state.world_state`), which Lowe et al.
+        position, every movable entity's velocity, no messages: :func:`~sb3_marlsec.envs.state.world_state`),
+        which Lowe et al.
         2017 (Sec. 4.1) allow in ``Q_i(x, a_1..a_N)``: "x could consist of the observations of all agents
         ... however, we could also include additional state information if available". simple_adversary's
         observations hold no velocity, so a critic of observations alone cannot tell an agent that is
