@@ -31,9 +31,10 @@ def tiny(env_name="simple_spread_v3", seed=0, **kw):
     return MADDPG(env_name, seed=seed, **{**TINY, **kw})
 
 
+@pytest.mark.parametrize("critic_state", [False, True])
 @pytest.mark.parametrize("env_name", ENV_NAMES)
-def test_tiny_run_on_every_scenario(env_name):
-    algo = tiny(env_name).learn(300)
+def test_tiny_run_on_every_scenario(env_name, critic_state):
+    algo = tiny(env_name, critic_state=critic_state).learn(300)
     assert algo.num_timesteps >= 300 and algo.num_updates > 0
     check_team(make_env(env_name), algo.team, n_steps=30)
 
