@@ -18,7 +18,7 @@ from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import ENV_METRICS
 from sb3_marlsec.evaluation.team_eval import cooperating_agents
 from sb3_marlsec.serialization import atomic_write_bytes
-from sb3_marlsec.teams.base import mask_kwargs
+from sb3_marlsec.teams.base import live_agents, mask_kwargs
 
 #: Colour of the compromised agent (RGB in [0, 1], as MPE's ``entity.color``).
 COMPROMISED_COLOR = np.array([0.9, 0.1, 0.1])
@@ -51,15 +51,19 @@ def replay(attack: Attack, *, seed: int = 0, render: bool = False) -> Replay:
         index = list(env.possible_agents).index(attack.compromised)
         world.agents[index].color = COMPROMISED_COLOR
     out = Replay()
+    m = attack.compromised
     while env.agents:
-        kw = mask_kwargs(infos)
+        obs, live_infos = live_agents(env.agents, obs, infos)  # smax_3m: dead units leave the battle
+        kw = mask_kwargs(live_infos)
         actions = attack.team.act(obs, **kw)
-        actions[attack.compromised], attacked = attack.act(obs, actions, **kw)
-        if attacked:
-            attack.team.observe_actions(actions)
+        attacked = False
+        if m in obs:  # a dead compromised agent is not attacked (as in evaluate_attack)
+            actions[m], attacked = attack.act(obs, actions, **kw)
+            if attacked:
+                attack.team.observe_actions(actions)
         obs, reward, _, _, infos = env.step(actions)
         out.attacked.append(bool(attacked))
-        out.team_reward.append(sum(float(reward[a]) for a in cooperating))
+        out.team_reward.append(sum(float(reward.get(a, 0.0)) for a in cooperating))
         out.metrics.append(metric_fn(env) if metric_fn is not None else {})
         if render:
             frame = np.asarray(env.render(), dtype=np.uint8).copy()

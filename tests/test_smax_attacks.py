@@ -187,3 +187,15 @@ def test_validation_mid_battle_leaves_the_training_unchanged(team, tmp_path):
     assert weights[0].keys() == weights[1].keys()
     for key, value in weights[0].items():
         assert np.array_equal(value, weights[1][key]), key
+
+
+def test_enjoy_replays_a_battle_in_which_units_die(team):
+    from sb3_marlsec.enjoy import replay
+
+    attack = make_attack("random", team=team, env_name=ENV, compromised="ally_0", rate=1.0)
+    deaths = 0
+    for seed in range(3):
+        out = replay(attack, seed=seed)  # raised KeyError once an ally had died
+        assert len(out.attacked) == len(out.team_reward) >= 1
+        deaths += not all(out.attacked)  # steps after ally_0 died are not attacked
+    assert deaths > 0  # the compromised ally died in at least one of the battles
