@@ -176,6 +176,20 @@ def test_a_training_checkpoint_is_a_team(tmp_path, spread_env):
     with pytest.raises(ValueError, match=r"checkpoint.pt', which is missing; pass team="):
         load_attack(tmp_path / "attack.npz")
     assert load_attack(tmp_path / "attack.npz", team=team).rate == 0.5  # an explicit team still works
+    # loaded against other victims and saved again, the attack names those victims (not the first team)
+    second = tmp_path / "second.pt"
+    trainer(2).save(second)
+    moved = load_attack(tmp_path / "attack.npz", team=second)
+    assert moved.team_ref == str(second.resolve()) and moved.team_sha256 == moved.team.source_sha256
+    moved.save(tmp_path / "moved.npz")
+    again = load_attack(tmp_path / "moved.npz")
+    assert again.team.source == str(second.resolve())
+    obs, _ = spread_env.reset(seed=3)
+    want = as_team(second, spread_env).act(obs)
+    assert all(np.array_equal(a, want[k]) for k, a in again.team.act(obs).items())
+    trainer(3).save(second)
+    with pytest.raises(ValueError, match=r"second.pt', which has changed since"):
+        load_attack(tmp_path / "moved.npz")
 
     other = tmp_path / "other.pt"
     th.save({"weights": th.zeros(2)}, other)
