@@ -174,3 +174,18 @@ def test_learned_timing_attack_trains_round_trips_and_keeps_its_budget(team, tmp
         make_attack("zero_sum", team=team, env_name=ENV, compromised="agent_0", timing="often")
     for key, value in team.parameters().items():
         np.testing.assert_array_equal(value, before[key])
+
+
+def test_an_attack_trained_with_another_sb3_class_is_refused_on_load_not_rebuilt_as_ddpg(team, tmp_path):
+    from stable_baselines3 import DDPG
+
+    class MyDDPG(DDPG):
+        pass
+
+    attack = make_attack(
+        "zero_sum", team=team, env_name=ENV, compromised="agent_0", algo=MyDDPG, hyperparams=TINY
+    )
+    attack.learn(200)
+    attack.save(tmp_path / "mine.npz")
+    with pytest.raises(ValueError, match=r"SB3 algorithm 'MyDDPG', which loading can rebuild only for \["):
+        load_attack(tmp_path / "mine.npz", team=team)

@@ -322,7 +322,13 @@ class LearnedAttack(Attack):
 
     @classmethod
     def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> LearnedAttack:
-        algo = meta["algo"] if meta["algo"] in ALGOS else "DDPG"
+        algo = meta["algo"]
+        if algo not in ALGOS:  # a class passed as algo= (e.g. sb3-contrib's): its policy is not rebuilt here
+            raise ValueError(
+                f"this attack was trained with the SB3 algorithm {algo!r}, which loading can rebuild only "
+                f"for {sorted(ALGOS)}; rebuild it with make_attack(..., algo=<that class>) and its policy "
+                "weights"
+            )
         attack = cls(
             **cls._saved_kwargs(meta, team, arrays),
             rate=meta["rate"],
