@@ -31,7 +31,8 @@ RATE_TOLERANCE = 0.05
 SEED_TABLE2: dict[str, dict[str, dict[float, float]]] = {
     "simple_spread_v3": {"white": {0.25: 1.007, 1.0: 0.489}, "black": {0.25: 1.09, 1.0: 0.502}},
     "simple_adversary_v3": {"white": {0.25: 0.418, 1.0: 0.688}, "black": {0.25: 0.343, 1.0: 0.680}},
-    # win rate on SMAC 3m (ours run on SMAX: not comparable numbers, the same bar)
+    # win rate on SMAC 3m (ours run on SMAX: not comparable numbers, the same bar). At 100% the seed's cells
+    # are 0.0; 0.05 is the SMAX issue's goal (<= 0.05), so the report's "seed 0.05" there is that goal.
     "smax_3m": {"white": {0.25: 0.18, 1.0: 0.05}, "black": {0.25: 0.135, 1.0: 0.05}},
 }
 
