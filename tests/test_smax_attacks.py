@@ -199,3 +199,34 @@ def test_enjoy_replays_a_battle_in_which_units_die(team):
         assert len(out.attacked) == len(out.team_reward) >= 1
         deaths += not all(out.attacked)  # steps after ally_0 died are not attacked
     assert deaths > 0  # the compromised ally died in at least one of the battles
+
+
+def test_strategic_calibration_samples_c_with_masks_from_the_first_step_and_only_while_alive(team):
+    from sb3_marlsec.wrappers.timing import StrategicTiming
+
+    calls, acts, acting = [], [], []
+    original_probs, original_act = team.action_probs, team.act
+
+    def recording_probs(obs, action_masks=None, **kw):
+        if not acting:  # the calibration's own calls (QMIX's act reads its probabilities too)
+            calls.append((set(obs), action_masks, len(acts)))
+        return original_probs(obs, action_masks=action_masks, **kw)
+
+    def recording_act(obs, *args, **kw):
+        acts.append(set(obs))
+        acting.append(True)
+        try:
+            return original_act(obs, *args, **kw)
+        finally:
+            acting.pop()
+
+    team.action_probs, team.act = recording_probs, recording_act
+    try:
+        timing = StrategicTiming(0.5)
+        timing.calibrate(make_env(ENV), team, "ally_0", n_episodes=3, seed=0)
+    finally:
+        del team.action_probs, team.act
+    assert calls and len(calls) == timing.c_samples.size
+    for agents, masks, n_acts in calls:
+        assert agents == {"ally_0"} and masks is not None and "ally_0" in masks  # the step-0 masks too
+        assert n_acts >= 1 and "ally_0" in acts[n_acts - 1]  # after the team acted, ally_0 alive

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from sb3_marlsec.teams.base import action_masks
+from sb3_marlsec.teams.base import action_masks, live_agents
 from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict
 
 if TYPE_CHECKING:
@@ -194,17 +194,17 @@ class StrategicTiming(Timing):
         (episode ``i`` reset with ``seed + i``); returns ``beta`` for the current rate."""
         samples = []
         for episode in range(n_episodes):
-            obs, _ = env.reset(seed=seed + episode)
+            obs, infos = env.reset(seed=seed + episode)  # smax_3m: the first step's masks are in these infos
             team.reset(seed=seed + episode)
-            infos: dict = {}
             while env.agents:
-                masks = action_masks(infos)
-                if compromised in obs:
+                obs, live_infos = live_agents(env.agents, obs, infos)  # a unit that just died is not sampled
+                masks = action_masks(live_infos)
+                actions = team.act(obs, action_masks=masks) if masks else team.act(obs)
+                if compromised in obs:  # after act, as should_attack reads c (a recurrent team's state)
                     probs = team.action_probs(
                         {compromised: obs[compromised]}, **_masks_of(masks, compromised)
                     )
                     samples.append(c_value(_available(probs[compromised], masks, compromised)))
-                actions = team.act(obs, action_masks=masks) if masks else team.act(obs)
                 obs, _, _, _, infos = env.step(actions)
         self.c_samples = np.sort(np.asarray(samples, dtype=np.float64))
         self._beta_for = (math.nan, math.nan)
