@@ -189,3 +189,19 @@ def test_rate_table_fit_is_monotone_and_unbiased():
     assert np.mean(np.minimum.accumulate(noisy) - np.linspace(1, 0, 41)) < np.mean(
         fit - np.linspace(1, 0, 41)
     )
+
+
+def test_strategic_calibration_warns_when_c_ties_at_the_threshold():
+    import warnings
+
+    from sb3_marlsec.teams import RandomTeam
+    from sb3_marlsec.wrappers.timing import StrategicTiming
+
+    env = make_env("simple_spread_v3")
+    timing = StrategicTiming(0.5)
+    with pytest.warns(UserWarning, match=r"100% of the clean c samples equal the threshold 0.*rate is 0.000"):
+        timing.calibrate(env, RandomTeam.from_env(env, seed=0), "agent_0", n_episodes=2, seed=0)
+    spread = StrategicTiming(0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a team whose confidence varies: no warning
+        spread.set_c_samples(np.linspace(0.0, 1.0, 101))

@@ -7,6 +7,7 @@ replaced there; on the other steps the agent plays its own policy and ``G_m`` ad
 from __future__ import annotations
 
 import math
+import warnings
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -14,6 +15,10 @@ import numpy as np
 
 from sb3_marlsec.teams.base import action_masks, live_agents
 from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict
+
+#: Fraction of clean ``c`` samples tied at the threshold above which calibration warns (the report's rate
+#: tolerance, issue 4: realised rates within 0.05 of nominal).
+TIE_TOLERANCE = 0.05
 
 if TYPE_CHECKING:
     from sb3_marlsec.teams.base import Team
@@ -169,6 +174,7 @@ class StrategicTiming(Timing):
         self.c_samples = np.sort(np.asarray(samples, dtype=np.float64))
         self.rate_table, self.anchors = None, None
         self._beta_for = (math.nan, math.nan)
+        self._warn_if_tied()
 
     def set_rate_table(self, betas: np.ndarray, realised: np.ndarray) -> None:
         """Use measured (threshold, realised rate under attack) pairs to pick ``beta`` for a rate."""
@@ -209,7 +215,24 @@ class StrategicTiming(Timing):
         self.c_samples = np.sort(np.asarray(samples, dtype=np.float64))
         self._beta_for = (math.nan, math.nan)
         self.bind(team, compromised)
+        self._warn_if_tied()
         return self.beta
+
+    def _warn_if_tied(self) -> None:
+        """Warn when many clean ``c`` values equal the threshold: ``c > beta`` cannot then realise the rate
+        (a team whose ``pi_m`` is uniform has ``c = 0`` everywhere, and attacks nowhere)."""
+        if self.c_samples is None or not 0.0 < self._rate < 1.0:
+            return
+        beta = float(np.quantile(self.c_samples, 1.0 - self._rate))
+        tied = float(np.mean(self.c_samples == beta))
+        if tied > TIE_TOLERANCE:
+            clean = float(np.mean(self.c_samples > beta))
+            warnings.warn(
+                f"strategic timing at rate {self._rate}: {tied:.0%} of the clean c samples equal the "
+                f"threshold {beta:.6g}, so the clean attack rate is {clean:.3f}, not {self._rate} (c ties: "
+                "this pi_m barely varies its confidence; a randomly-timed attack realises the rate)",
+                stacklevel=3,
+            )
 
     def should_attack(
         self, obs: ObsDict, team_actions: ActionDict, action_masks: MaskDict | None = None
