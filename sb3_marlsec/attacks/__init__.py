@@ -100,9 +100,8 @@ def load_attack(path: str | os.PathLike[str], team: Any = None) -> Attack:
             f"{str(path)!r} was made against {team!r}, which has changed since (sha256 "
             f"{victims.source_sha256[:12]}..., recorded {recorded[:12]}...); pass team=..."
         )
-    if team != meta.get(
-        "team_ref"
-    ):  # loaded against other victims: the attack now names those (and saves so)
+    # loaded against other victims: the attack now names those (and a re-save says so)
+    if team != meta.get("team_ref"):
         zoo_id = isinstance(team, str) and team.startswith(ZOO_PREFIX)
         meta = {**meta, "team_ref": team if zoo_id else victims.source, "team_sha256": None}
     return ATTACK_KINDS[meta["kind"]]._from_saved(meta, arrays, victims)
