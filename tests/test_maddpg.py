@@ -11,6 +11,7 @@ from sb3_marlsec import CompromisedAgentEnv
 from sb3_marlsec.cli import main
 from sb3_marlsec.envs import ENV_NAMES, make_env
 from sb3_marlsec.marl import MADDPG
+from sb3_marlsec.marl import batched as batched_mod
 from sb3_marlsec.marl import layout as layout_mod
 from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
@@ -179,6 +180,53 @@ def test_batched_mlp_function_is_bit_for_bit_autograd(hidden, shared_input, out_
     assert all((a is None and b is None) or th.equal(a, b) for a, b in zip(got, want, strict=True))
     with pytest.raises(RuntimeError, match="first-order only"):  # not a silently wrong second derivative
         th.autograd.grad(net(x3.clone().requires_grad_()).sum(), list(net.parameters()), create_graph=True)
+
+
+@pytest.mark.parametrize("out_dim", [1, 5])  # a critic's Q, an actor's logits: narrow layers
+def test_batched_mlp_narrow_products_on_a_large_batch(out_dim):
+    """At a batch of at least ``_MIN_ROWS`` rows the narrow products (the last layer, its weight gradient,
+    the actor loss's gradient through ``delta``) run transposed: the values and every gradient equal
+    autograd's graph of the direct ``baddbmm`` products up to float32 rounding (the transposed products sum
+    in another order), the outputs are bit for bit the module's own ops (``_affine`` per layer), and the
+    no-graph path (targets, teams) gives the same bits as the graph path."""
+    th.manual_seed(2)
+    batch, hidden = batched_mod._MIN_ROWS + 6, [64, 64]
+    assert batched_mod._narrow(batch, out_dim) and not batched_mod._narrow(batched_mod._MIN_ROWS - 1, out_dim)
+    assert not batched_mod._narrow(batch, batched_mod._NARROW)
+    net = BatchedMLP(3, 7, hidden, out_dim)
+    x = th.randn(3, batch, 7)
+    upstream = th.randn(3, batch, out_dim)
+
+    def grads(fn):
+        net.zero_grad(set_to_none=True)
+        out = fn()
+        (out * upstream).sum().backward()
+        return out.detach(), [p.grad.clone() for p in net.parameters()]
+
+    out, got = grads(lambda: net(x))
+    ref_out, want = grads(lambda: _autograd_mlp(net._layers, x))  # the direct products
+    th.testing.assert_close(out, ref_out, rtol=1e-5, atol=1e-6)
+    for a, b in zip(got, want, strict=True):
+        th.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    h = x
+    for i, (w, b) in enumerate(net._layers):  # the module's forward, op for op
+        h = batched_mod._affine(b, h, w)
+        h = h.relu() if i < len(net._layers) - 1 else h
+    assert th.equal(out, h.detach())
+    with th.no_grad():
+        assert th.equal(net(x), out)
+    # the actor loss's path: tail with a delta (its gradient is a narrow product: 5 action entries)
+    base = th.randn(3, batch, hidden[0])
+    delta = th.randn(3, batch, 5, requires_grad=True)
+    delta_weight = th.randn(3, 5, hidden[0])
+    net.requires_grad_(False)
+    out = net.tail(base.clone(), delta, delta_weight)
+    ref = _autograd_mlp(net._layers[1:], th.baddbmm(base, delta, delta_weight), input_relu=True)
+    th.testing.assert_close(out, ref, rtol=1e-5, atol=1e-6)
+    (got_delta,) = th.autograd.grad((out * upstream).sum(), delta)
+    (want_delta,) = th.autograd.grad((ref * upstream).sum(), delta)
+    th.testing.assert_close(got_delta, want_delta, rtol=1e-4, atol=1e-6)
+    net.requires_grad_(True)
 
 
 def test_per_agent_gradient_clipping():

@@ -7,10 +7,21 @@ smaller are zero-padded; padded inputs meet weights that never receive a gradien
 network is exactly an MLP over its own input.
 
 Forward and backward are one :class:`torch.autograd.Function` (:class:`_BatchedMLPFunction`) whose ReLUs and
-ReLU gradients run in place: the same operations as autograd's graph of ``baddbmm`` and ``relu`` (the
-gradients are bit for bit autograd's, ``tests/test_maddpg.py``), without a fresh ``[n, batch, hidden]``
-buffer per ReLU and its gradient. At MADDPG's batch of 1024 the update is bound by memory traffic, not
-arithmetic, so those buffers were a large part of it (``benchmarks/maddpg_speed.py``).
+ReLU gradients run in place: the same operations as autograd's graph of ``baddbmm`` and ``relu`` (without
+the narrow products below, the gradients are bit for bit autograd's, ``tests/test_maddpg.py``), without a
+fresh ``[n, batch, hidden]`` buffer per ReLU and its gradient. At MADDPG's batch of 1024 the update is
+bound by memory traffic, not arithmetic (on the Intel machine of sessions 19-23), so those buffers were a
+large part of it (``benchmarks/maddpg_speed.py``).
+
+A product whose result has few columns and many rows (on a batch of at least 64: an actor's logits, a
+critic's Q, the weight gradient of such a layer, the actor loss's gradient through its action) is computed
+transposed, ``(B^T A^T)^T`` (:func:`_bmm`, :func:`_affine`; session 24). The same products, but MKL's batched
+kernels are slow with few output columns: on this project's AMD EPYC machine (AVX2) a ``[3, 1024, 64] @
+[3, 64, 1]`` product took 217 us, its transpose 59 us, a 64-column layer 296 us. The transposed form may sum
+in another order, so its values can differ from the direct form's in the last float32 place; the
+hand-written backward then matches autograd's graph of the direct products to rounding, not bit for bit
+(``tests/test_maddpg.py``). A team's act and the exploration step (a few rows) keep the direct products,
+bit for bit as before.
 """
 
 from __future__ import annotations
@@ -24,6 +35,32 @@ from typing import Any
 
 import torch as th
 from torch import nn
+
+#: a product ``[n, rows, k] @ [n, k, cols]`` runs transposed where ``cols < _NARROW``, ``rows >= _MIN_ROWS``
+_NARROW = 16
+_MIN_ROWS = 64
+
+
+def _narrow(rows: int, cols: int) -> bool:
+    """Whether a product with a ``rows x cols`` result runs transposed (few columns, many rows)."""
+    return cols < _NARROW and rows >= _MIN_ROWS
+
+
+def _bmm(a: th.Tensor, b: th.Tensor) -> th.Tensor:
+    """``a @ b`` over the leading dimension; for a narrow result ``(b^T a^T)^T``, a transposed view (making
+    it contiguous cost more than its consumers gained, ``benchmarks/maddpg_speed.py``)."""
+    if _narrow(a.shape[1], b.shape[2]):
+        return b.transpose(1, 2).bmm(a.transpose(1, 2)).transpose(1, 2)
+    return a.bmm(b)
+
+
+def _affine(bias: th.Tensor, h: th.Tensor, weight: th.Tensor) -> th.Tensor:
+    """``bias + h @ weight`` (``torch.baddbmm``); for a narrow result ``(bias^T + weight^T h^T)^T``, a
+    transposed view."""
+    if _narrow(h.shape[1], weight.shape[2]):
+        out = th.baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), h.transpose(1, 2))
+        return out.transpose(1, 2)
+    return th.baddbmm(bias, h, weight)
 
 
 def _network_input(
@@ -63,7 +100,7 @@ class _BatchedMLPFunction(th.autograd.Function):
         h = _network_input(x, input_relu, delta, delta_weight)
         inputs = [h]  # each layer's input (after its ReLU), for the weight gradients and ReLU masks
         for layer in range(n_layers):
-            h = th.baddbmm(params[2 * layer + 1], h, params[2 * layer])
+            h = _affine(params[2 * layer + 1], h, params[2 * layer])
             if layer < n_layers - 1:
                 h.relu_()  # baddbmm's backward needs its inputs, not its output
                 inputs.append(h)
@@ -91,7 +128,7 @@ class _BatchedMLPFunction(th.autograd.Function):
         for layer in range(n_layers - 1, -1, -1):
             h = inputs[layer]
             if needs[4 + 2 * layer]:
-                grads[2 * layer] = h.transpose(1, 2).bmm(grad)
+                grads[2 * layer] = _bmm(h.transpose(1, 2), grad)
             if needs[5 + 2 * layer]:
                 grads[2 * layer + 1] = grad.sum(dim=1, keepdim=True)
             if layer == 0 and not need_input:
@@ -104,7 +141,7 @@ class _BatchedMLPFunction(th.autograd.Function):
             if layer > 0 or ctx.input_relu:  # through the ReLU that made h, in place
                 th.ops.aten.threshold_backward.grad_input(grad, h, 0.0, grad_input=grad)
             grad_x = grad
-        grad_delta = grad_x.bmm(delta_weight.transpose(1, 2)) if needs[2] else None  # baddbmm's formulas
+        grad_delta = _bmm(grad_x, delta_weight.transpose(1, 2)) if needs[2] else None  # baddbmm's formulas
         grad_delta_weight = delta.transpose(1, 2).bmm(grad_x) if needs[3] else None
         return (grad_x if needs[0] else None, None, grad_delta, grad_delta_weight, *grads)
 
@@ -148,7 +185,7 @@ class BatchedMLP(nn.Module):
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
         ((weight, bias),) = self._agent_layers(self._layers[:1])
-        return th.baddbmm(bias, x, weight)
+        return _affine(bias, x, weight)
 
     def tail(
         self, pre: th.Tensor, delta: th.Tensor | None = None, delta_weight: th.Tensor | None = None
@@ -197,7 +234,7 @@ class BatchedMLP(nn.Module):
         # no graph to build (a team's act, targets): the same operations, every ReLU in place
         h = _network_input(x, input_relu, *delta)
         for i, (weight, bias) in enumerate(layers):
-            h = th.baddbmm(bias, h, weight)
+            h = _affine(bias, h, weight)
             if i < len(layers) - 1:
                 h.relu_()
         return h
