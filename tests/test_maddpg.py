@@ -1,6 +1,7 @@
 import json
 import os
 import signal
+import warnings
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from sb3_marlsec.marl import batched as batched_mod
 from sb3_marlsec.marl import layout as layout_mod
 from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
+from sb3_marlsec.marl.maddpg import bf16_products_available as maddpg_bf16_products_available
 from sb3_marlsec.teams import MADDPGTeam, Team
 from sb3_marlsec.testing import check_compromised_env, check_team
 
@@ -544,6 +546,7 @@ def test_batched_update_equals_per_agent_update(env_name):
             np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore:matmul_precision='medium'")  # on a CPU without bfloat16 units
 def test_resume_may_change_only_the_step_size_and_matmul_precision(tmp_path):
     from sb3_marlsec.training import train_team
 
@@ -907,6 +910,7 @@ def test_critic_state_the_target_reads_next_state_and_the_critic_state():
     assert not th.equal(batch.state, batch.next_state)
 
 
+@pytest.mark.filterwarnings("ignore:matmul_precision='medium'")  # on a CPU without bfloat16 units
 def test_matmul_precision_is_validated_and_set_for_the_update_only(monkeypatch, tmp_path):
     with pytest.raises(
         ValueError, match=r"matmul_precision must be one of \['highest', 'medium'\], got 'low'"
@@ -954,8 +958,24 @@ def test_matmul_precision_is_validated_and_set_for_the_update_only(monkeypatch, 
     assert MADDPG.load(path, matmul_precision="medium").config.matmul_precision == "medium"
 
 
+def test_medium_matmul_precision_warns_where_the_cpu_has_no_bfloat16_units(monkeypatch):
+    from sb3_marlsec.marl import maddpg as maddpg_mod
+
+    monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: False)
+    with pytest.warns(UserWarning, match="no bfloat16 matrix units.*stay float32"):
+        tiny(matmul_precision="medium")
+    monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tiny(matmul_precision="medium")
+    monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tiny(matmul_precision="highest")  # the default says nothing
+
+
 @pytest.mark.skipif(
-    not th.backends.mkldnn.is_available() or not th.ops.mkldnn._is_mkldnn_bf16_supported(),
+    not maddpg_bf16_products_available(),
     reason="oneDNN has no bfloat16 support on this CPU (torch keeps float32 products)",
 )
 def test_medium_matmul_precision_rounds_the_products_and_is_reproducible():

@@ -22,6 +22,7 @@ import io
 import operator
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -92,6 +93,12 @@ def matmul_precision(precision: str) -> Iterator[None]:
         yield
     finally:
         backend.fp32_precision = previous
+
+
+def bf16_products_available() -> bool:
+    """Whether oneDNN runs float32 products on bfloat16 inputs on this CPU (AVX512-BF16 or AMX): where it
+    does not, ``matmul_precision="medium"`` leaves the products float32 (torch's own fallback)."""
+    return th.backends.mkldnn.is_available() and bool(th.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
 def agent_kind(agent: str) -> str:
@@ -244,6 +251,12 @@ class MADDPG:
         self.env_kwargs = dict(env_kwargs or {})
         self.seed = check_training_seed(seed)
         self.config = MADDPGConfig.from_dict(hyperparams)
+        if self.config.matmul_precision == "medium" and not bf16_products_available():
+            warnings.warn(
+                "matmul_precision='medium': this CPU has no bfloat16 matrix units that oneDNN uses "
+                "(AVX512-BF16 or AMX), so the update's products stay float32, as with 'highest'",
+                stacklevel=2,
+            )
         self.envs: list[ParallelEnv] = [make_env(env, **self.env_kwargs) for _ in range(self.config.n_envs)]
         probe = self.envs[0]
         agents = list(probe.possible_agents)
