@@ -29,6 +29,9 @@ simple_spread_v3:
   # zoo/maddpg/simple_spread_v3/README.md for the commands. Session 23: `--hp matmul_precision=medium` (bfloat16
   # products in the update, on a CPU with AMX/AVX512-BF16) with `--threads 2` reached 1.60 on validation at 3.05M
   # steps in 42.6 min as a lone run (float32: 57.0 min); left off here so that the zoo's command reproduces its team.
+  # Session 24, on an AMD EPYC (AVX2, no bfloat16) with the narrow products transposed: this recipe as a lone
+  # two-thread run read 1.599 at 3.3M steps (76.0 min) and 1.614 first at 3.6M (86.0 min, the last 0.3M on one
+  # thread beside another run).
   train_freq: 20
   learning_rate: 0.001
   net_arch: [128, 128]
