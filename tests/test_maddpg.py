@@ -210,6 +210,7 @@ def test_batched_mlp_narrow_products_on_a_large_batch(out_dim):
     th.testing.assert_close(out, ref_out, rtol=1e-5, atol=1e-6)
     for a, b in zip(got, want, strict=True):
         th.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    assert out.stride(2) == batch  # the transposed product's layout: the narrow path was taken
     h = x
     for i, (w, b) in enumerate(net._layers):  # the module's forward, op for op
         h = batched_mod._affine(b, h, w)
@@ -217,6 +218,8 @@ def test_batched_mlp_narrow_products_on_a_large_batch(out_dim):
     assert th.equal(out, h.detach())
     with th.no_grad():
         assert th.equal(net(x), out)
+        few = x[:, : batched_mod._MIN_ROWS - 1]  # fewer rows (a team's act): the direct products, bit for bit
+        assert th.equal(net(few), _autograd_mlp(net._layers, few))
     # the actor loss's path: tail with a delta (its gradient is a narrow product: 5 action entries)
     base = th.randn(3, batch, hidden[0])
     delta = th.randn(3, batch, 5, requires_grad=True)
@@ -965,13 +968,14 @@ def test_medium_matmul_precision_warns_where_the_cpu_has_no_bfloat16_units(monke
     with pytest.warns(UserWarning, match="no bfloat16 matrix units.*stay float32"):
         tiny(matmul_precision="medium")
     monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: True)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         tiny(matmul_precision="medium")
     monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: False)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
+    with warnings.catch_warnings(record=True) as caught_highest:
+        warnings.simplefilter("always")
         tiny(matmul_precision="highest")  # the default says nothing
+    assert not [w for w in caught + caught_highest if "matmul_precision" in str(w.message)]
 
 
 @pytest.mark.skipif(

@@ -13,15 +13,17 @@ fresh ``[n, batch, hidden]`` buffer per ReLU and its gradient. At MADDPG's batch
 bound by memory traffic, not arithmetic (on the Intel machine of sessions 19-23), so those buffers were a
 large part of it (``benchmarks/maddpg_speed.py``).
 
-A product whose result has few columns and many rows (on a batch of at least 64: an actor's logits, a
-critic's Q, the weight gradient of such a layer, the actor loss's gradient through its action) is computed
-transposed, ``(B^T A^T)^T`` (:func:`_bmm`, :func:`_affine`; session 24). The same products, but MKL's batched
+A product whose result has fewer than 16 columns and at least 64 rows is computed transposed,
+``(B^T A^T)^T`` (:func:`_bmm`, :func:`_affine`; session 24): on a batch of at least 64 an actor's logits, a
+critic's Q and the actor loss's gradient through its action; and the weight gradient of such a layer
+wherever its input has at least 64 units (its rows), whatever the batch. The same products, but MKL's batched
 kernels are slow with few output columns: on this project's AMD EPYC machine (AVX2) a ``[3, 1024, 64] @
 [3, 64, 1]`` product took 217 us, its transpose 59 us, a 64-column layer 296 us. The transposed form may sum
 in another order, so its values can differ from the direct form's in the last float32 place; the
 hand-written backward then matches autograd's graph of the direct products to rounding, not bit for bit
-(``tests/test_maddpg.py``). A team's act and the exploration step (a few rows) keep the direct products,
-bit for bit as before.
+(``tests/test_maddpg.py``). A team's act and the exploration step (one row, ``n_envs`` rows) keep the
+direct products, bit for bit as before. A transposed result is a view; the network's output then is a view
+made inside the autograd Function, which torch refuses to modify in place (MADDPG never does).
 """
 
 from __future__ import annotations
