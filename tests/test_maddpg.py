@@ -14,9 +14,9 @@ from sb3_marlsec.envs import ENV_NAMES, make_env
 from sb3_marlsec.marl import MADDPG
 from sb3_marlsec.marl import batched as batched_mod
 from sb3_marlsec.marl import layout as layout_mod
+from sb3_marlsec.marl import maddpg as maddpg_mod
 from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
-from sb3_marlsec.marl.maddpg import bf16_products_available as maddpg_bf16_products_available
 from sb3_marlsec.teams import MADDPGTeam, Team
 from sb3_marlsec.testing import check_compromised_env, check_team
 
@@ -962,8 +962,6 @@ def test_matmul_precision_is_validated_and_set_for_the_update_only(monkeypatch, 
 
 
 def test_medium_matmul_precision_warns_where_the_cpu_has_no_bfloat16_units(monkeypatch):
-    from sb3_marlsec.marl import maddpg as maddpg_mod
-
     monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: False)
     with pytest.warns(UserWarning, match="no bfloat16 matrix units.*stay float32"):
         tiny(matmul_precision="medium")
@@ -979,7 +977,7 @@ def test_medium_matmul_precision_warns_where_the_cpu_has_no_bfloat16_units(monke
 
 
 @pytest.mark.skipif(
-    not maddpg_bf16_products_available(),
+    not maddpg_mod.bf16_products_available(),
     reason="oneDNN has no bfloat16 support on this CPU (torch keeps float32 products)",
 )
 def test_medium_matmul_precision_rounds_the_products_and_is_reproducible():

@@ -49,8 +49,8 @@ def _narrow(rows: int, cols: int) -> bool:
 
 
 def _bmm(a: th.Tensor, b: th.Tensor) -> th.Tensor:
-    """``a @ b`` over the leading dimension; for a narrow result ``(b^T a^T)^T``, a transposed view (making
-    it contiguous cost more than its consumers gained, ``benchmarks/maddpg_speed.py``)."""
+    """``a @ b`` over the leading dimension; for a narrow result ``(b^T a^T)^T``, a transposed view (made
+    contiguous, the default update was 2-4% slower in session 24's A/B: the copy cost more than it saved)."""
     if _narrow(a.shape[1], b.shape[2]):
         return b.transpose(1, 2).bmm(a.transpose(1, 2)).transpose(1, 2)
     return a.bmm(b)
@@ -235,8 +235,10 @@ class BatchedMLP(nn.Module):
             return _BatchedMLPFunction.apply(x, input_relu, *delta, *params)
         # no graph to build (a team's act, targets): the same operations, every ReLU in place
         h = _network_input(x, input_relu, *delta)
+        # every layer has the batch's rows: a team's act (one row) takes baddbmm itself, without the check
+        affine = _affine if h.shape[1] >= _MIN_ROWS else th.baddbmm
         for i, (weight, bias) in enumerate(layers):
-            h = _affine(bias, h, weight)
+            h = affine(bias, h, weight)
             if i < len(layers) - 1:
                 h.relu_()
         return h
