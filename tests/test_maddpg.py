@@ -15,7 +15,7 @@ from sb3_marlsec.marl import MADDPG
 from sb3_marlsec.marl import batched as batched_mod
 from sb3_marlsec.marl import layout as layout_mod
 from sb3_marlsec.marl import maddpg as maddpg_mod
-from sb3_marlsec.marl.batched import BatchedMLP
+from sb3_marlsec.marl.batched import BatchedMLP, GroupedMLP
 from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
 from sb3_marlsec.teams import MADDPGTeam, Team
 from sb3_marlsec.testing import check_compromised_env, check_team
@@ -232,6 +232,136 @@ def test_batched_mlp_narrow_products_on_a_large_batch(out_dim):
     (want_delta,) = th.autograd.grad((ref * upstream).sum(), delta)
     th.testing.assert_close(got_delta, want_delta, rtol=1e-4, atol=1e-6)
     net.requires_grad_(True)
+
+
+@pytest.mark.parametrize("hidden", [[], [6, 5], [64, 64]])
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("batch", [9, batched_mod._MIN_ROWS + 6])  # the direct and the narrow products
+def test_squared_error_grad_is_autograds_bit_for_bit(hidden, shared, batch):
+    """A critic's TD regression without a graph (``squared_error_grad_``) sets autograd's exact gradients
+    of ``sum_i w_i mean_b (Q_i - y_i)^2`` and returns the per-agent MSEs: unweighted and weighted, a shared
+    input and per-agent inputs, per-agent and shared (grouped) parameters, accumulating into existing
+    gradients as ``backward`` does."""
+    th.manual_seed(3)
+    net = GroupedMLP([0, 1, 0], 7, hidden, 1) if shared else BatchedMLP(3, 7, hidden, 1)
+    target = th.randn(3, batch)
+    for x in (th.randn(batch, 7), th.randn(3, batch, 7)):
+        for weight in (None, th.tensor([0.5, 1.0, 0.5])):
+            net.zero_grad(set_to_none=True)
+            per_agent = (net(x).squeeze(-1) - target).pow(2).mean(dim=1)
+            loss = per_agent.sum() if weight is None else (per_agent * weight).sum()
+            loss.backward()
+            want = [p.grad.clone() for p in net.parameters()]
+            net.zero_grad(set_to_none=True)
+            mse = net.squared_error_grad_(x, target, weight)
+            assert th.equal(mse, per_agent.detach())
+            assert all(th.equal(p.grad, g) for p, g in zip(net.parameters(), want, strict=True))
+            net.squared_error_grad_(x, target, weight)  # a second call accumulates, as backward would
+            assert all(th.equal(p.grad, g + g) for p, g in zip(net.parameters(), want, strict=True))
+            assert not any(p.grad.requires_grad for p in net.parameters())
+
+
+@pytest.mark.parametrize("hidden", [[5], [6, 5], [64, 64]])
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("batch", [9, batched_mod._MIN_ROWS + 6])
+def test_tail_delta_grad_is_autograds_bit_for_bit(hidden, shared, batch):
+    """MADDPG's actor loss through the critic without a graph: ``tail_delta_grad`` returns ``tail``'s output
+    and autograd's exact gradient with respect to the own-action ``delta``, and leaves the critic without
+    gradients."""
+    th.manual_seed(4)
+    net = GroupedMLP([0, 1, 0], 7, hidden, 1) if shared else BatchedMLP(3, 7, hidden, 1)
+    base = th.randn(3, batch, hidden[0])
+    delta = th.randn(3, batch, 5, requires_grad=True)
+    delta_weight = th.randn(3, 5, hidden[0])
+    upstream = th.randn(3, 1, 1).expand(-1, batch, -1)  # -w_i / B for each agent, as MADDPG passes it
+    net.requires_grad_(False)
+    ref = net.tail(base.clone(), delta, delta_weight)
+    (want,) = th.autograd.grad((ref * upstream).sum(), delta)
+    net.requires_grad_(True)
+    out, got = net.tail_delta_grad(base.clone(), delta.detach(), delta_weight, upstream)
+    assert th.equal(out, ref.detach()) and th.equal(got, want)
+    assert all(p.grad is None for p in net.parameters()) and not got.requires_grad
+    with pytest.raises(ValueError, match="must not require a gradient"):
+        net.tail_delta_grad(base.clone().requires_grad_(), delta.detach(), delta_weight, upstream)
+    one_layer = BatchedMLP(3, 7, [], 1)  # no hidden layer: out = pre + delta @ delta_weight
+    pre = th.randn(3, batch, 1)
+    dw = th.randn(3, 5, 1)
+    ref = one_layer.tail(pre.clone(), delta, dw)
+    (want,) = th.autograd.grad((ref * upstream).sum(), delta)
+    out, got = one_layer.tail_delta_grad(pre.clone(), delta.detach(), dw, upstream)
+    assert th.equal(out, ref.detach()) and th.equal(got, want)
+
+
+def _autograd_update_grads(algo, batch):
+    """Session 24's update written with autograd (``loss.backward()`` through the critics, and through the
+    critic's tail for the actor loss): the critics' and then the actors' clipped gradients."""
+    cfg = algo.config
+    with th.no_grad():
+        next_logits = algo.actor_target(batch.next_obs.transpose(0, 1))
+        next_actions = gumbel_softmax(next_logits, algo.masks, algo.generator, fast=True).transpose(0, 1)
+        next_in = algo._critic_input(batch.next_obs, next_actions, batch.next_state)
+        q_next = algo.critic_target(next_in).squeeze(-1)
+        for _, target_net in algo.critics[1:]:
+            q_next = th.minimum(q_next, target_net(next_in).squeeze(-1))
+        target = batch.rewards.T + cfg.gamma * (1.0 - batch.dones).unsqueeze(0) * q_next
+    critic_in = algo._critic_input(batch.obs, batch.actions, batch.state)
+    loss = sum(
+        algo._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
+        for critic, _ in algo.critics
+    )
+    algo.critic_opt.zero_grad(set_to_none=True)
+    loss.backward()  # the local critics' hook masks their first layer
+    for critic, _ in algo.critics:
+        critic.per_model_grad_norm_clip_(cfg.max_grad_norm)
+    critic_grads = [p.grad.clone() for critic, _ in algo.critics for p in critic.parameters()]
+    algo.critic_opt.step()
+    logits = algo.actor(batch.obs.transpose(0, 1))
+    own = gumbel_softmax(logits, algo.masks, algo.generator, fast=True)
+    algo.critic.requires_grad_(False)
+    base = algo.critic.first(critic_in)
+    own_weights = algo.critic.weights[0][algo.agent_rows, algo.own_rows]
+    q_pi = algo.critic.tail(base, own - batch.actions.transpose(0, 1), own_weights).squeeze(-1)
+    real = th.where(algo.act_mask, logits, 0.0) if algo._act_padded else logits
+    reg = real.pow(2).sum(-1) / algo._act_counts
+    actor_loss = algo._over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
+    algo.actor_opt.zero_grad(set_to_none=True)
+    actor_loss.backward()
+    algo.critic.requires_grad_(True)
+    algo.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
+    return critic_grads, [p.grad.clone() for p in algo.actor.parameters()], loss.item(), actor_loss.item()
+
+
+@pytest.mark.parametrize(
+    ("env_name", "kw"),
+    [
+        ("simple_spread_v3", {"batch_size": 70}),  # at least _MIN_ROWS: the narrow products
+        ("simple_spread_v3", {"twin_critics": True, "share_parameters": True}),
+        ("simple_adversary_v3", {"critic_state": True, "twin_critics": True}),  # padded observations
+        ("simple_world_comm_v3", {"local_critic": ["leadadversary_0"]}),  # two action segments, padding
+        ("simple_reference_v3", {"net_arch": []}),  # no hidden layer
+    ],
+)
+def test_update_gradients_are_the_autograd_updates_bit_for_bit(env_name, kw):
+    """``train_step`` computes the critics' gradients and the critic part of the actors' without autograd's
+    graph (session 25); its clipped gradients and losses are bit for bit those of the same update written
+    with ``loss.backward()``."""
+    algo = tiny(env_name, **kw).learn(300)
+    batch = algo.buffer.sample(algo.config.batch_size, np.random.default_rng(5))
+    ref = tiny(env_name, **kw).learn(300)  # the same run (not a deepcopy: that drops the local critics' hook)
+    want_critic, want_actor, want_closs, want_aloss = _autograd_update_grads(ref, batch)
+    seen = {}
+    for name in ("critic_opt", "actor_opt"):
+        opt = getattr(algo, name)
+
+        def step(*args, name=name, opt=opt, inner=opt.step, **kwargs):
+            seen[name] = [p.grad.clone() for p in opt.param_groups[0]["params"]]
+            return inner(*args, **kwargs)
+
+        opt.step = step
+    losses = algo.train_step(batch)
+    assert all(th.equal(a, b) for a, b in zip(seen["critic_opt"], want_critic, strict=True))
+    assert all(th.equal(a, b) for a, b in zip(seen["actor_opt"], want_actor, strict=True))
+    assert losses == {"critic_loss": want_closs, "actor_loss": want_aloss}
 
 
 def test_per_agent_gradient_clipping():
@@ -899,10 +1029,18 @@ def test_critic_state_rows_are_the_states_of_their_observations():
 def test_critic_state_the_target_reads_next_state_and_the_critic_state():
     algo = tiny("simple_adversary_v3", critic_state=True, twin_critics=True).learn(400)
     seen = {}
-    for name in ("critic", "critic_target", "critic2", "critic2_target"):
+    for name in ("critic_target", "critic2_target"):
         getattr(algo, name).register_forward_pre_hook(
             lambda _m, args, name=name: seen.setdefault(name, args[0])
         )
+    for name in ("critic", "critic2"):  # the TD regression runs without forward (squared_error_grad_)
+        net = getattr(algo, name)
+
+        def record(x, *args, name=name, regress=net.squared_error_grad_, **kwargs):
+            seen.setdefault(name, x)
+            return regress(x, *args, **kwargs)
+
+        net.squared_error_grad_ = record
     batch = algo.buffer.sample(16, np.random.default_rng(1))
     algo.train_step(batch)
     rows = slice(algo.layout.critic_dim, None)

@@ -24,6 +24,12 @@ hand-written backward then matches autograd's graph of the direct products to ro
 (``tests/test_maddpg.py``). A team's act and the exploration step (one row, ``n_envs`` rows) keep the
 direct products, bit for bit as before. A transposed result is a view; the network's output then is a view
 made inside the autograd Function, which torch refuses to modify in place (MADDPG never does).
+
+Two steps of MADDPG's update need no autograd graph at all (session 25): a critic's TD regression
+(:meth:`BatchedMLP.squared_error_grad_`) and the actor loss's way through the critic to the own action
+(:meth:`BatchedMLP.tail_delta_grad`). Both call the same forward and backward (:func:`_forward`,
+:func:`_backward`) directly and start from the gradient autograd would hand them, computed by its formulas
+in its order, so their gradients are bit for bit ``loss.backward()``'s (``tests/test_maddpg.py``).
 """
 
 from __future__ import annotations
@@ -76,17 +82,70 @@ def _network_input(
     return h.relu_() if input_relu else h
 
 
+def _forward(
+    x: th.Tensor,
+    input_relu: bool,
+    delta: th.Tensor | None,
+    delta_weight: th.Tensor | None,
+    params: Sequence[th.Tensor],
+) -> tuple[th.Tensor, list[th.Tensor]]:
+    """The network on ``x`` (see :class:`_BatchedMLPFunction`) and each layer's input after its ReLU (what
+    :func:`_backward` needs)."""
+    n_layers = len(params) // 2
+    h = _network_input(x, input_relu, delta, delta_weight)
+    inputs = [h]  # each layer's input (after its ReLU), for the weight gradients and ReLU masks
+    for layer in range(n_layers):
+        h = _affine(params[2 * layer + 1], h, params[2 * layer])
+        if layer < n_layers - 1:
+            h.relu_()  # baddbmm's backward needs its inputs, not its output
+            inputs.append(h)
+    return h, inputs
+
+
+def _backward(
+    inputs: Sequence[th.Tensor],
+    weights: Sequence[th.Tensor],
+    grad: th.Tensor,
+    input_relu: bool,
+    need_params: Sequence[bool],
+    need_input: bool,
+) -> tuple[list[th.Tensor | None], th.Tensor | None]:
+    """Autograd's formulas for ``baddbmm`` (``dW = h^T g``, ``db = sum g``, ``dh = g W^T``) and ``relu``
+    (``threshold_backward`` on the ReLU's output, written into the freshly made ``dh``), from the output
+    gradient ``grad`` down: ``(weight_0, bias_0, weight_1, ...)`` gradients where ``need_params`` asks (else
+    ``None``), and the gradient of the network's input after its ReLU (``None`` unless ``need_input``)."""
+    n_layers = len(weights)
+    grads: list[th.Tensor | None] = [None] * (2 * n_layers)
+    grad_x = None
+    for layer in range(n_layers - 1, -1, -1):
+        h = inputs[layer]
+        if need_params[2 * layer]:
+            grads[2 * layer] = _bmm(h.transpose(1, 2), grad)
+        if need_params[2 * layer + 1]:
+            grads[2 * layer + 1] = grad.sum(dim=1, keepdim=True)
+        if layer == 0 and not need_input:
+            break
+        if grad.shape[2] == 1:  # a one-unit layer (a critic's Q): an outer product, the same products
+            grad = grad * weights[layer].transpose(1, 2)
+        else:
+            # W^T made contiguous first: the same products, about 10% faster than a transposed operand
+            grad = grad.bmm(weights[layer].transpose(1, 2).contiguous())
+        if layer > 0 or input_relu:  # through the ReLU that made h, in place
+            th.ops.aten.threshold_backward.grad_input(grad, h, 0.0, grad_input=grad)
+        grad_x = grad
+    return grads, grad_x
+
+
 class _BatchedMLPFunction(th.autograd.Function):
     """``[relu] -> (baddbmm, relu)* -> baddbmm`` over stacked per-model weights, with a hand-written backward.
 
     Inputs: ``x`` ``[n, batch, in]``, ``input_relu`` (apply a ReLU to ``x`` first), ``delta`` and
     ``delta_weight`` (``None``, or the network's input is ``x + delta @ delta_weight``, computed in ``x``'s
     memory: ``x`` must be a tensor without a graph that its caller gives up), then ``weight_0, bias_0,
-    weight_1, ...``. The backward repeats autograd's formulas for ``baddbmm`` (``dW = h^T g``, ``db = sum g``,
-    ``dh = g W^T``) and for ``relu`` (``threshold_backward`` on the ReLU's output), but writes the ReLU
-    gradient into the freshly made ``dh`` instead of a new buffer. First-order only: a backward that
-    builds a graph (``create_graph=True``, for a gradient penalty) raises, and ``torch.func`` is not
-    supported; MADDPG needs neither.
+    weight_1, ...``. The backward (:func:`_backward`) repeats autograd's formulas for ``baddbmm`` and
+    ``relu``, but writes the ReLU gradient into the freshly made ``dh`` instead of a new buffer.
+    First-order only: a backward that builds a graph (``create_graph=True``, for a gradient penalty) raises,
+    and ``torch.func`` is not supported; MADDPG needs neither.
     """
 
     @staticmethod
@@ -98,14 +157,7 @@ class _BatchedMLPFunction(th.autograd.Function):
         delta_weight: th.Tensor | None,
         *params: th.Tensor,
     ) -> th.Tensor:
-        n_layers = len(params) // 2
-        h = _network_input(x, input_relu, delta, delta_weight)
-        inputs = [h]  # each layer's input (after its ReLU), for the weight gradients and ReLU masks
-        for layer in range(n_layers):
-            h = _affine(params[2 * layer + 1], h, params[2 * layer])
-            if layer < n_layers - 1:
-                h.relu_()  # baddbmm's backward needs its inputs, not its output
-                inputs.append(h)
+        h, inputs = _forward(x, input_relu, delta, delta_weight, params)
         ctx.input_relu = input_relu
         ctx.has_delta = delta is not None
         extra = (delta, delta_weight) if delta is not None else ()
@@ -124,25 +176,9 @@ class _BatchedMLPFunction(th.autograd.Function):
         n_layers = len(saved) // 2
         inputs, weights = saved[:n_layers], saved[n_layers:]
         needs = ctx.needs_input_grad
-        need_input = needs[0] or needs[2] or needs[3]
-        grads: list[th.Tensor | None] = [None] * (2 * n_layers)
-        grad_x = None
-        for layer in range(n_layers - 1, -1, -1):
-            h = inputs[layer]
-            if needs[4 + 2 * layer]:
-                grads[2 * layer] = _bmm(h.transpose(1, 2), grad)
-            if needs[5 + 2 * layer]:
-                grads[2 * layer + 1] = grad.sum(dim=1, keepdim=True)
-            if layer == 0 and not need_input:
-                break
-            if grad.shape[2] == 1:  # a one-unit layer (a critic's Q): an outer product, the same products
-                grad = grad * weights[layer].transpose(1, 2)
-            else:
-                # W^T made contiguous first: the same products, about 10% faster than a transposed operand
-                grad = grad.bmm(weights[layer].transpose(1, 2).contiguous())
-            if layer > 0 or ctx.input_relu:  # through the ReLU that made h, in place
-                th.ops.aten.threshold_backward.grad_input(grad, h, 0.0, grad_input=grad)
-            grad_x = grad
+        grads, grad_x = _backward(
+            inputs, weights, grad, ctx.input_relu, needs[4:], needs[0] or needs[2] or needs[3]
+        )
         grad_delta = _bmm(grad_x, delta_weight.transpose(1, 2)) if needs[2] else None  # baddbmm's formulas
         grad_delta_weight = delta.transpose(1, 2).bmm(grad_x) if needs[3] else None
         return (grad_x if needs[0] else None, None, grad_delta, grad_delta_weight, *grads)
@@ -210,9 +246,75 @@ class BatchedMLP(nn.Module):
             pre, self._agent_layers(self._layers[1:]), input_relu=True, delta=(delta, delta_weight)
         )
 
+    @th.no_grad()
+    def squared_error_grad_(
+        self, x: th.Tensor, target: th.Tensor, weight: th.Tensor | None = None
+    ) -> th.Tensor:
+        """The gradient of the regression loss ``sum_i w_i mean_b (f_i(x)_b - target_ib)^2`` accumulated into
+        each parameter's ``grad``, as ``loss.backward()`` would, but computed directly: no autograd graph,
+        the same formulas in autograd's order (``mean``: ``g / batch``; ``pow``: ``g * (2 d)``; then
+        :func:`_backward`), so the gradients are bit for bit autograd's (``tests/test_maddpg.py``).
+
+        A critic's TD regression is a plain function of its own parameters, so its update needs none of the
+        engine's bookkeeping (about 0.35 ms an update at 64x64, half of it at batch 1024, in session 25).
+
+        :param x: ``[n_agents, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all).
+        :param target: ``[n_agents, batch]`` regression targets (no gradient).
+        :param weight: ``[n_agents]`` loss weights (``None``: all 1).
+        :return: each agent's mean squared error, ``[n_agents]``.
+        """
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
+        layers = self._agent_layers(self._layers)
+        out, inputs = _forward(x, False, None, None, [t for layer in layers for t in layer])
+        diff = out.squeeze(-1) - target
+        mse = diff.pow(2).mean(dim=1)
+        coef = th.ones(self.n_agents, 1, dtype=diff.dtype) if weight is None else weight.unsqueeze(1)
+        grad = ((coef / diff.shape[1]) * (2.0 * diff)).unsqueeze(-1)  # d loss / d f(x), autograd's order
+        own = [t for layer in self._layers for t in layer]
+        grads, _ = _backward(
+            inputs, [w for w, _ in layers], grad, False, [p.requires_grad for p in own], need_input=False
+        )
+        for param, g in zip(own, grads, strict=True):
+            if g is None:
+                continue
+            g = self._model_grad(g)
+            if param.grad is None:
+                param.grad = g
+            else:
+                param.grad.add_(g)
+        return mse
+
+    @th.no_grad()
+    def tail_delta_grad(
+        self, pre: th.Tensor, delta: th.Tensor, delta_weight: th.Tensor, grad_out: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """:meth:`tail` with a ``delta``, and the gradient of ``sum(out * grad_out)`` with respect to
+        ``delta`` (autograd's formulas, bit for bit), computed directly: no graph, no parameter gradients.
+
+        MADDPG's actor loss reaches the actors only through ``delta`` (their actions), so the critic needs no
+        graph there. ``pre`` is overwritten, as in :meth:`tail`.
+
+        :return: the output ``[n, batch, out_dim]`` and ``d/d delta`` ``[n, batch, k]``.
+        """
+        if pre.requires_grad:
+            raise ValueError("tail_delta_grad: pre is overwritten and must not require a gradient")
+        layers = self._agent_layers(self._layers[1:])
+        if not layers:  # no hidden layer: out = pre + delta @ delta_weight (baddbmm_'s backward)
+            return pre.baddbmm_(delta, delta_weight), grad_out.bmm(delta_weight.transpose(1, 2))
+        out, inputs = _forward(pre, True, delta, delta_weight, [t for layer in layers for t in layer])
+        _, grad_x = _backward(
+            inputs, [w for w, _ in layers], grad_out, True, [False] * (2 * len(layers)), need_input=True
+        )
+        return out, _bmm(grad_x, delta_weight.transpose(1, 2))
+
     def _agent_layers(self, layers: tuple[tuple[nn.Parameter, nn.Parameter], ...]) -> tuple[Any, ...]:
         """Each agent's (weight, bias) per layer: here the models' own (GroupedMLP gathers its groups')."""
         return layers
+
+    def _model_grad(self, grad: th.Tensor) -> th.Tensor:
+        """A parameter's gradient from the per-agent one (:meth:`_agent_layers`' backward): the same here."""
+        return grad
 
     def unshared(self) -> BatchedMLP:
         """The per-agent networks as a plain ``BatchedMLP`` (this one; :class:`GroupedMLP` makes a copy)."""
@@ -281,6 +383,11 @@ class GroupedMLP(BatchedMLP):
 
     def _agent_layers(self, layers: tuple[tuple[nn.Parameter, nn.Parameter], ...]) -> tuple[Any, ...]:
         return tuple((w.index_select(0, self.model_of), b.index_select(0, self.model_of)) for w, b in layers)
+
+    def _model_grad(self, grad: th.Tensor) -> th.Tensor:
+        """Each group's gradient, the sum of its agents' (``index_select``'s backward: ``index_add_`` into
+        zeros, in the agents' order)."""
+        return grad.new_zeros((self.n_models, *grad.shape[1:])).index_add_(0, self.model_of, grad)
 
     def unshared(self) -> BatchedMLP:
         """A per-agent :class:`BatchedMLP`: each agent a copy of its group's parameters (a new module)."""

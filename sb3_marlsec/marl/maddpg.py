@@ -321,6 +321,7 @@ class MADDPG:
         # each agent's loss weight: 1 / the agents sharing its networks (None: all 1, no multiply)
         sizes = np.bincount(self.model_of)[self.model_of]
         self.agent_weights = th.tensor(1.0 / sizes).float() if self.config.share_parameters else None
+        self._ones = th.ones(lay.n_agents)
         self.shared_index = self._agent_first_index() if self.config.share_parameters else None
 
         self.num_timesteps = 0
@@ -397,7 +398,9 @@ class MADDPG:
 
     def _restrict_local_critics(self) -> None:
         """Zero the first-layer critic weights that a ``local_critic`` agent must not read, and keep them
-        zero: their gradient is masked, so Adam never moves them (and the target copy stays zero)."""
+        zero: their gradient is masked, so Adam never moves them (and the target copy stays zero). The
+        update computes the critics' gradients without autograd and masks them itself
+        (:meth:`_train_step`); the hook does it for a ``backward`` through a critic."""
         lay, agents = self.layout, list(self.layout.agents)
         unknown = sorted(set(self.config.local_critic) - set(agents))
         if unknown:
@@ -576,17 +579,19 @@ class MADDPG:
         critic_in = self._critic_input(
             batch.obs, batch.actions, batch.state
         )  # [B, critic_dim] (shared: [A, B, ...])
-        # agents (and twin critics) are independent: a sum of MSEs
+        # agents (and twin critics) are independent: a sum of MSEs, its gradient computed without a graph
+        # (BatchedMLP.squared_error_grad_: autograd's numbers, bit for bit)
+        self.critic_opt.zero_grad(set_to_none=True)
         critic_loss = functools.reduce(
             operator.add,
             (
-                self._over_agents((critic(critic_in).squeeze(-1) - target).pow(2).mean(dim=1))
+                self._over_agents(critic.squared_error_grad_(critic_in, target, self.agent_weights))
                 for critic, _ in self.critics
             ),
         )
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
         for critic, _ in self.critics:
+            if self.critic_input_mask is not None:  # local critics (the hook's job under autograd)
+                critic.weights[0].grad.mul_(self.critic_input_mask)
             critic.per_model_grad_norm_clip_(cfg.max_grad_norm)
         self.critic_opt.step()
         self.num_updates += 1
@@ -598,26 +603,26 @@ class MADDPG:
         # Actor loss: critic i on the buffer's joint action with agent i's own action from its actor. The
         # critic's first layer is linear, so its pre-activation is the buffer one (no gradient) plus
         # (a_i - a_i^buffer) times the rows of agent i's action: only those rows meet the actor's gradient.
+        # The critic part's gradient (to the own action) is computed directly (BatchedMLP.tail_delta_grad);
+        # autograd then takes it, and the logits' regulariser, through the Gumbel-softmax and the actor.
         logits = self.actor(obs_t)  # [A, B, max_act]
         own = gumbel_softmax(logits, self.masks, self.generator, fast=True)  # [A, B, max_act]
-        critic_params = self.critic._params
-        for p in critic_params:  # the actor loss needs no critic weight gradients
-            p.requires_grad_(False)
-        try:
-            base = self.critic.first(critic_in)  # [A, B, hidden], the just-updated critic; no graph to build
+        real = th.where(self.act_mask, logits, 0.0) if self._act_padded else logits  # padded logits: 0
+        reg = real.pow(2).sum(-1) / self._act_counts
+        reg_loss = self._over_agents(cfg.actor_reg * reg.mean(dim=1))
+        with th.no_grad():
+            base = self.critic.first(critic_in)  # [A, B, hidden], the just-updated critic
             own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
-            delta = own - batch.actions.transpose(0, 1)
-            q_pi = self.critic.tail(base, delta, own_weights).squeeze(-1)  # base is overwritten (its own)
-            real = th.where(self.act_mask, logits, 0.0) if self._act_padded else logits  # padded logits: 0
-            reg = real.pow(2).sum(-1) / self._act_counts
-            actor_loss = self._over_agents(-q_pi.mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
-            self.actor_opt.step()
-        finally:  # an interrupted update (an error, Ctrl-C) must not leave the critic frozen
-            for p in critic_params:
-                p.requires_grad_(True)
+            delta = own.detach() - batch.actions.transpose(0, 1)
+            # d actor_loss / d q_pi: autograd's -w_i / B for the -mean of each agent's Q (w: 1 unshared)
+            weights = self._ones if self.agent_weights is None else self.agent_weights
+            grad_q = (-weights.unsqueeze(1) / delta.shape[1]).expand(-1, delta.shape[1]).unsqueeze(-1)
+            q_pi, grad_own = self.critic.tail_delta_grad(base, delta, own_weights, grad_q)  # base overwritten
+            actor_loss = self._over_agents(-q_pi.squeeze(-1).mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
+        self.actor_opt.zero_grad(set_to_none=True)
+        th.autograd.backward((own, reg_loss), (grad_own, None))
+        self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
+        self.actor_opt.step()
 
         with th.no_grad():
             for net, tgt in [(self.actor, self.actor_target), *self.critics]:  # Polyak: one call per pair
