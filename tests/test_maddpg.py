@@ -1,3 +1,4 @@
+import copy
 import json
 import os
 import signal
@@ -490,6 +491,9 @@ def test_local_critic_reads_only_its_own_observation_and_action(tmp_path, local)
     resumed = MADDPG.load(tmp_path / "ckpt.pt").learn(600)
     assert resumed.config.local_critic == (local,) and resumed.num_updates > algo.num_updates
     check(resumed)
+    copied = copy.deepcopy(resumed)  # torch drops tensor hooks on a deepcopy: the update masks by itself
+    assert copied.critic.weights[0]._backward_hooks is None
+    check(copied.learn(800))
     with pytest.raises(ValueError, match="local_critic is part of a checkpoint"):
         MADDPG.load(tmp_path / "ckpt.pt", local_critic=[])
     with pytest.raises(ValueError, match=r"unknown agent\(s\) \['adversary'\].*valid: \['adversary_0'"):
