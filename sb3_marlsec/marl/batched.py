@@ -256,7 +256,8 @@ class BatchedMLP(nn.Module):
         :func:`_backward`), so the gradients are bit for bit autograd's (``tests/test_maddpg.py``).
 
         A critic's TD regression is a plain function of its own parameters, so its update needs none of the
-        engine's bookkeeping (about 0.35 ms an update at 64x64, half of it at batch 1024, in session 25).
+        engine's bookkeeping: a 64x64 critic's regression took 697 -> 355 us at batch 8 and 3447 -> 3076 us
+        at batch 1024 (one thread, session 25's AMD machine; the whole update about 2.6% faster).
 
         :param x: ``[n_agents, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all).
         :param target: ``[n_agents, batch]`` regression targets (no gradient).
