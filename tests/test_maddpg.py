@@ -235,7 +235,7 @@ def test_batched_mlp_narrow_products_on_a_large_batch(out_dim):
     net.requires_grad_(True)
 
 
-@pytest.mark.parametrize("hidden", [[], [6, 5], [64, 64]])
+@pytest.mark.parametrize("hidden", [[], [6, 5], [64, 64], [64, 8]])  # [64, 8]: a narrow weight gradient
 @pytest.mark.parametrize("shared", [False, True])
 @pytest.mark.parametrize("batch", [9, batched_mod._MIN_ROWS + 6])  # the direct and the narrow products
 def test_squared_error_grad_is_autograds_bit_for_bit(hidden, shared, batch):
@@ -244,9 +244,10 @@ def test_squared_error_grad_is_autograds_bit_for_bit(hidden, shared, batch):
     input and per-agent inputs, per-agent and shared (grouped) parameters, accumulating into existing
     gradients as ``backward`` does."""
     th.manual_seed(3)
-    net = GroupedMLP([0, 1, 0], 7, hidden, 1) if shared else BatchedMLP(3, 7, hidden, 1)
+    in_dim = 70  # at least _MIN_ROWS: the first layer's weight gradient is narrow where hidden[0] < 16
+    net = GroupedMLP([0, 1, 0], in_dim, hidden, 1) if shared else BatchedMLP(3, in_dim, hidden, 1)
     target = th.randn(3, batch)
-    for x in (th.randn(batch, 7), th.randn(3, batch, 7)):
+    for x in (th.randn(batch, in_dim), th.randn(3, batch, in_dim)):
         for weight in (None, th.tensor([0.5, 1.0, 0.5])):
             net.zero_grad(set_to_none=True)
             per_agent = (net(x).squeeze(-1) - target).pow(2).mean(dim=1)
@@ -257,6 +258,10 @@ def test_squared_error_grad_is_autograds_bit_for_bit(hidden, shared, batch):
             mse = net.squared_error_grad_(x, target, weight)
             assert th.equal(mse, per_agent.detach())
             assert all(th.equal(p.grad, g) for p, g in zip(net.parameters(), want, strict=True))
+            assert all(  # autograd's layout (fused Adam reads a transposed gradient wrongly)
+                p.grad.is_contiguous() and p.grad.stride() == g.stride()
+                for p, g in zip(net.parameters(), want, strict=True)
+            )
             net.squared_error_grad_(x, target, weight)  # a second call accumulates, as backward would
             assert all(th.equal(p.grad, g + g) for p, g in zip(net.parameters(), want, strict=True))
             assert not any(p.grad.requires_grad for p in net.parameters())
@@ -340,6 +345,10 @@ def _autograd_update_grads(algo, batch):
         ("simple_adversary_v3", {"critic_state": True, "twin_critics": True}),  # padded observations
         ("simple_world_comm_v3", {"local_critic": ["leadadversary_0"]}),  # two action segments, padding
         ("simple_reference_v3", {"net_arch": []}),  # no hidden layer
+        (
+            "simple_adversary_v3",
+            {"twin_critics": True, "local_critic": ["adversary_0"], "critic_net_arch": [64, 8]},
+        ),
     ],
 )
 def test_update_gradients_are_the_autograd_updates_bit_for_bit(env_name, kw):
@@ -363,6 +372,13 @@ def test_update_gradients_are_the_autograd_updates_bit_for_bit(env_name, kw):
     assert all(th.equal(a, b) for a, b in zip(seen["critic_opt"], want_critic, strict=True))
     assert all(th.equal(a, b) for a, b in zip(seen["actor_opt"], want_actor, strict=True))
     assert losses == {"critic_loss": want_closs, "actor_loss": want_aloss}
+    ref.actor_opt.step()  # the reference stopped before the actor's step and the targets' Polyak step
+    with th.no_grad():
+        for net, tgt in [(ref.actor, ref.actor_target), *ref.critics]:
+            th._foreach_lerp_(tgt._params, net._params, ref.config.tau)
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        for p, q in zip(getattr(algo, name).parameters(), getattr(ref, name).parameters(), strict=True):
+            assert th.equal(p, q), name  # after the optimiser steps too (a gradient's layout matters there)
 
 
 def test_per_agent_gradient_clipping():
@@ -492,7 +508,6 @@ def test_local_critic_reads_only_its_own_observation_and_action(tmp_path, local)
     assert resumed.config.local_critic == (local,) and resumed.num_updates > algo.num_updates
     check(resumed)
     copied = copy.deepcopy(resumed)  # torch drops tensor hooks on a deepcopy: the update masks by itself
-    assert copied.critic.weights[0]._backward_hooks is None
     check(copied.learn(800))
     with pytest.raises(ValueError, match="local_critic is part of a checkpoint"):
         MADDPG.load(tmp_path / "ckpt.pt", local_critic=[])

@@ -118,3 +118,18 @@ def test_zero_grad_is_torchs():
         assert all(p.grad is g and not p.grad.any() for p, g in zip(model.parameters(), kept, strict=True))
         opt.zero_grad()
         assert all(p.grad is None for p in model.parameters())
+
+
+def test_fused_adam_steps_a_transposed_gradient_as_its_contiguous_copy():
+    """torch's fused CPU kernel misreads a non-contiguous gradient; FusedAdam makes it contiguous first (on
+    its first step, through Adam.step, and on the fast path after it)."""
+    th.manual_seed(2)
+    a = th.nn.Parameter(th.randn(3, 64, 8))
+    b = th.nn.Parameter(a.detach().clone())
+    ours, plain = FusedAdam([a], lr=1.0), th.optim.Adam([b], lr=1.0, foreach=False)
+    for _ in range(3):  # the first step (Adam.step), then the fast path
+        g = th.randn(3, 8, 64).transpose(1, 2)
+        a.grad, b.grad = g, g.contiguous()
+        ours.step()
+        plain.step()
+        th.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)

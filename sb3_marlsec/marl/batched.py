@@ -113,7 +113,8 @@ def _backward(
     """Autograd's formulas for ``baddbmm`` (``dW = h^T g``, ``db = sum g``, ``dh = g W^T``) and ``relu``
     (``threshold_backward`` on the ReLU's output, written into the freshly made ``dh``), from the output
     gradient ``grad`` down: ``(weight_0, bias_0, weight_1, ...)`` gradients where ``need_params`` asks (else
-    ``None``), and the gradient of the network's input after its ReLU (``None`` unless ``need_input``)."""
+    ``None``), and the gradient with respect to the network's input (through its ReLU where ``input_relu``;
+    ``None`` unless ``need_input``). A narrow layer's weight gradient is a transposed view (:func:`_bmm`)."""
     n_layers = len(weights)
     grads: list[th.Tensor | None] = [None] * (2 * n_layers)
     grad_x = None
@@ -270,7 +271,11 @@ class BatchedMLP(nn.Module):
         out, inputs = _forward(x, False, None, None, [t for layer in layers for t in layer])
         diff = out.squeeze(-1) - target
         mse = diff.pow(2).mean(dim=1)
-        coef = th.ones(self.n_agents, 1, dtype=diff.dtype) if weight is None else weight.unsqueeze(1)
+        coef = (
+            th.ones(self.n_agents, 1, dtype=diff.dtype, device=diff.device)
+            if weight is None
+            else weight.unsqueeze(1)
+        )
         grad = ((coef / diff.shape[1]) * (2.0 * diff)).unsqueeze(-1)  # d loss / d f(x), autograd's order
         own = [t for layer in self._layers for t in layer]
         grads, _ = _backward(
@@ -281,7 +286,9 @@ class BatchedMLP(nn.Module):
                 continue
             g = self._model_grad(g)
             if param.grad is None:
-                param.grad = g
+                # in the parameter's layout, as autograd's accumulation makes it: a narrow layer's weight
+                # gradient is a transposed view, which torch's fused CPU Adam would read wrongly
+                param.grad = g.contiguous()
             else:
                 param.grad.add_(g)
         return mse

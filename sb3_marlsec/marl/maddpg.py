@@ -590,8 +590,9 @@ class MADDPG:
             ),
         )
         for critic, _ in self.critics:
-            if self.critic_input_mask is not None:  # local critics (the hook's job under autograd)
-                critic.weights[0].grad.mul_(self.critic_input_mask)
+            first_grad = critic.weights[0].grad
+            if self.critic_input_mask is not None and first_grad is not None:  # local critics (the hook's
+                first_grad.mul_(self.critic_input_mask)  # job under autograd)
             critic.per_model_grad_norm_clip_(cfg.max_grad_norm)
         self.critic_opt.step()
         self.num_updates += 1

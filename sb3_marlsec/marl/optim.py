@@ -44,6 +44,14 @@ class FusedAdam(th.optim.Adam):
 
     @th.no_grad()
     def step(self, closure: Callable[[], float] | None = None) -> float | None:  # type: ignore[override]
+        """One Adam step. A gradient not laid out contiguously (a transposed view) is made contiguous first:
+        torch 2.13's fused CPU kernel reads such a gradient as if it were contiguous (one step at lr 1 was
+        off by up to 2.0 against the same gradient copied; session 25), which autograd never hands it but a
+        gradient set by hand can be."""
+        for group in self.param_groups:
+            for p in group["params"]:
+                if p.grad is not None and not p.grad.is_contiguous():
+                    p.grad = p.grad.contiguous()
         lists = self._lists
         grads = None if lists is None else [p.grad for p in lists[0]]
         if closure is not None or grads is None or not self._plain() or any(g is None for g in grads):
