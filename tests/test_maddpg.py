@@ -431,6 +431,27 @@ def test_short_softmax_is_the_written_out_graph_bit_for_bit(k, dtype):
         th.autograd.grad(layout_mod._softmax(x).sum(), x, create_graph=True)
 
 
+@pytest.mark.parametrize("dtype", [th.float32, th.float64])
+@pytest.mark.parametrize("k", [1, 5, 6])  # 6: past _SHORT, the written-out graph
+def test_softmax_with_grad_is_autograds_through_softmax_bit_for_bit(k, dtype):
+    """``softmax_with_grad`` (MADDPG's actor step without a graph) gives ``_softmax``'s values and, for any
+    upstream gradient, autograd's gradient through ``_softmax``: a contiguous input (``_ShortSoftmax`` up to
+    5 entries), a transposed one (the written-out graph, as a narrow product's logits take), contiguous and
+    transposed upstream gradients."""
+    gen = th.Generator().manual_seed(10 + k)
+    contiguous = th.randn(3, 70, k, generator=gen, dtype=dtype) * 4
+    transposed = (th.randn(3, k, 70, generator=gen, dtype=dtype) * 4).transpose(1, 2)
+    for x in (contiguous, transposed):
+        x = x.detach().requires_grad_()
+        want = layout_mod._softmax(x)
+        got, grad_of = layout_mod.softmax_with_grad(x.detach())
+        assert th.equal(got, want.detach()) and not got.requires_grad
+        upstream = th.randn(3, 70, k, generator=gen, dtype=dtype)
+        for up in (upstream, upstream.transpose(1, 2).contiguous().transpose(1, 2)):
+            (ref,) = th.autograd.grad(want, x, up, retain_graph=True)
+            assert th.equal(grad_of(up), ref)
+
+
 def test_segments_and_padding():
     layout = AgentLayout(("speaker", "leader"), (3, 8), (3, 9))
     masks = layout.segment_masks()

@@ -39,7 +39,7 @@ import itertools
 import math
 import operator
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch as th
 from torch import nn
@@ -185,6 +185,14 @@ class _BatchedMLPFunction(th.autograd.Function):
         return (grad_x if needs[0] else None, None, grad_delta, grad_delta_weight, *grads)
 
 
+class Tape(NamedTuple):
+    """A forward pass kept for :meth:`BatchedMLP.backward_grad_`: each layer's input after its ReLU, and
+    each agent's weights."""
+
+    inputs: list[th.Tensor]
+    weights: list[th.Tensor]
+
+
 class BatchedMLP(nn.Module):
     """``n_models`` MLPs ``in_dim -> hidden... -> out_dim`` with ReLU, evaluated together.
 
@@ -265,10 +273,7 @@ class BatchedMLP(nn.Module):
         :param weight: ``[n_agents]`` loss weights (``None``: all 1).
         :return: each agent's mean squared error, ``[n_agents]``.
         """
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
-        layers = self._agent_layers(self._layers)
-        out, inputs = _forward(x, False, None, None, [t for layer in layers for t in layer])
+        out, tape = self.forward_with_tape(x)
         diff = out.squeeze(-1) - target
         mse = diff.pow(2).mean(dim=1)
         coef = (
@@ -276,10 +281,26 @@ class BatchedMLP(nn.Module):
             if weight is None
             else weight.unsqueeze(1)
         )
-        grad = ((coef / diff.shape[1]) * (2.0 * diff)).unsqueeze(-1)  # d loss / d f(x), autograd's order
+        self.backward_grad_(tape, ((coef / diff.shape[1]) * (2.0 * diff)).unsqueeze(-1))  # autograd's order
+        return mse
+
+    @th.no_grad()
+    def forward_with_tape(self, x: th.Tensor) -> tuple[th.Tensor, Tape]:
+        """:meth:`forward` without an autograd graph, and what :meth:`backward_grad_` needs from it."""
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
+        layers = self._agent_layers(self._layers)
+        out, inputs = _forward(x, False, None, None, [t for layer in layers for t in layer])
+        return out, Tape(inputs, [w for w, _ in layers])
+
+    @th.no_grad()
+    def backward_grad_(self, tape: Tape, grad: th.Tensor) -> None:
+        """The gradient of ``sum(out * grad)`` for :meth:`forward_with_tape`'s ``out``, accumulated into each
+        parameter's ``grad`` that requires one (as ``out.backward(grad)`` would, bit for bit: the same
+        :func:`_backward`, gradients stored in the parameters' layout)."""
         own = [t for layer in self._layers for t in layer]
         grads, _ = _backward(
-            inputs, [w for w, _ in layers], grad, False, [p.requires_grad for p in own], need_input=False
+            tape.inputs, tape.weights, grad, False, [p.requires_grad for p in own], need_input=False
         )
         for param, g in zip(own, grads, strict=True):
             if g is None:
@@ -291,7 +312,6 @@ class BatchedMLP(nn.Module):
                 param.grad = g.contiguous()
             else:
                 param.grad.add_(g)
-        return mse
 
     @th.no_grad()
     def tail_delta_grad(

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import operator
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -142,10 +142,36 @@ def _softmax(x: th.Tensor) -> th.Tensor:
     (forward and backward) than these three vectorised ops, and it runs twice in every MADDPG update. A
     contiguous float32/float64 input with up to :data:`_SHORT` entries goes through :class:`_ShortSoftmax`
     (the same numbers, about 1.3x faster again)."""
-    if x.dim() > 0 and 0 < x.shape[-1] <= _SHORT and x.dtype in _EXACT_DTYPES and x.is_contiguous():
+    if _short(x):
         return _ShortSoftmax.apply(x)
     e = (x - x.amax(dim=-1, keepdim=True).detach()).exp()
     return e / e.sum(dim=-1, keepdim=True)
+
+
+def _short(x: th.Tensor) -> bool:
+    """Whether :func:`_softmax` takes :class:`_ShortSoftmax` for ``x``."""
+    return x.dim() > 0 and 0 < x.shape[-1] <= _SHORT and x.dtype in _EXACT_DTYPES and x.is_contiguous()
+
+
+@th.no_grad()
+def softmax_with_grad(x: th.Tensor) -> tuple[th.Tensor, Callable[[th.Tensor], th.Tensor]]:
+    """:func:`_softmax` of ``x`` without a graph, and a function from an output gradient to the gradient
+    with respect to ``x``: the numbers of autograd's backward through :func:`_softmax` (through
+    :class:`_ShortSoftmax`'s backward where it takes one, else autograd's formulas for the written-out
+    graph: ``a / b``: ``g / b`` and ``-g (a / b) / b`` summed over the broadcast entries; ``sum``:
+    expanded; ``exp``: ``g e``), bit for bit (``tests/test_maddpg.py``)."""
+    if _short(x):
+        y, saved = _short_softmax(x)
+        return y, functools.partial(_short_softmax_grad, saved)
+    e = (x - x.amax(dim=-1, keepdim=True)).exp()
+    total = e.sum(dim=-1, keepdim=True)
+
+    def grad_x(grad: th.Tensor) -> th.Tensor:
+        grad_e = grad / total
+        grad_total = (-grad * ((e / total) / total)).sum(dim=-1, keepdim=True)
+        return grad_e.add_(grad_total.expand_as(e)) * e
+
+    return e / total, grad_x
 
 
 def _last_dim_sum(rows: tuple[th.Tensor, ...]) -> th.Tensor:
@@ -174,29 +200,46 @@ class _ShortSoftmax(th.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, x: th.Tensor) -> th.Tensor:
-        xt = x.movedim(-1, 0).contiguous()  # [K, ...]
-        et = (xt - xt.amax(dim=0)).exp_()
-        total = _last_dim_sum(et.unbind(0))
-        yt = et / total
-        ctx.save_for_backward(et, total, yt)
-        return yt.movedim(0, -1).contiguous()
+        y, saved = _short_softmax(x)
+        ctx.save_for_backward(*saved)
+        return y
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> th.Tensor:
         if th.is_grad_enabled():  # create_graph=True: the saved tensors carry no graph back to x
             raise RuntimeError("the fast softmax's backward is first-order only: no create_graph=True")
-        et, total, yt = ctx.saved_tensors
-        if not grad.is_contiguous():  # autograd's own ops on the [..., K] tensors it would have saved
-            e, y, s = et.movedim(0, -1).contiguous(), yt.movedim(0, -1).contiguous(), total.unsqueeze(-1)
-            return (grad / s + (-grad * (y / s)).sum(dim=-1, keepdim=True)) * e
-        gt = grad.movedim(-1, 0).contiguous()
-        grad_total = _last_dim_sum(((-gt) * (yt / total)).unbind(0))
-        return ((gt / total + grad_total) * et).movedim(0, -1).contiguous()
+        return _short_softmax_grad(ctx.saved_tensors, grad)
+
+
+def _short_softmax(x: th.Tensor) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor, th.Tensor]]:
+    """:class:`_ShortSoftmax`'s forward: the softmax and what its backward reads."""
+    xt = x.movedim(-1, 0).contiguous()  # [K, ...]
+    et = (xt - xt.amax(dim=0)).exp_()
+    total = _last_dim_sum(et.unbind(0))
+    yt = et / total
+    return yt.movedim(0, -1).contiguous(), (et, total, yt)
+
+
+def _short_softmax_grad(saved: Sequence[th.Tensor], grad: th.Tensor) -> th.Tensor:
+    """:class:`_ShortSoftmax`'s backward from :func:`_short_softmax`'s saved tensors."""
+    et, total, yt = saved
+    if not grad.is_contiguous():  # autograd's own ops on the [..., K] tensors it would have saved
+        e, y, s = et.movedim(0, -1).contiguous(), yt.movedim(0, -1).contiguous(), total.unsqueeze(-1)
+        return (grad / s + (-grad * (y / s)).sum(dim=-1, keepdim=True)) * e
+    gt = grad.movedim(-1, 0).contiguous()
+    grad_total = _last_dim_sum(((-gt) * (yt / total)).unbind(0))
+    return ((gt / total + grad_total) * et).movedim(0, -1).contiguous()
 
 
 def gumbel_softmax(
     logits: th.Tensor, masks: th.Tensor, generator: th.Generator | None = None, *, fast: bool = False
 ) -> th.Tensor:
     """A Gumbel-softmax sample (temperature 1, as MADDPG's reference code) within each segment."""
+    return segmented_softmax(gumbel_perturbed(logits, generator), masks, fast=fast)
+
+
+def gumbel_perturbed(logits: th.Tensor, generator: th.Generator | None = None) -> th.Tensor:
+    """``logits`` plus Gumbel noise ``-log(-log u)``, ``u`` uniform (drawn for ``logits``' shape from
+    ``generator``; what :func:`gumbel_softmax` takes the softmax of)."""
     u = th.rand(logits.shape, generator=generator, dtype=logits.dtype).clamp_(1e-10, 1.0 - 1e-7)
-    return segmented_softmax(logits - u.log_().neg_().log_(), masks, fast=fast)  # -log(-log u), in place
+    return logits - u.log_().neg_().log_()  # -log(-log u), in place

@@ -37,7 +37,7 @@ from sb3_marlsec.envs.state import world_state, world_state_dim
 from sb3_marlsec.hyperparams import check_value_types
 from sb3_marlsec.marl.batched import BatchedMLP, GroupedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
-from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax
+from sb3_marlsec.marl.layout import AgentLayout, gumbel_perturbed, gumbel_softmax, softmax_with_grad
 from sb3_marlsec.marl.optim import FusedAdam
 from sb3_marlsec.serialization import atomic_write_bytes
 from sb3_marlsec.teams.base import overwritten_init
@@ -308,6 +308,8 @@ class MADDPG:
             self.act_mask[a, 0, :d] = True
         self._act_counts = self.act_mask.sum(-1)  # [A, 1]: each agent's real action entries
         self._act_padded = not bool(self.act_mask.all())
+        # one action segment and no padding: the actor's gradient without autograd (_direct_actor_grad)
+        self._plain_actions = self.masks.shape[0] == 1 and not self._act_padded
         # Row of the critic's first weight matrix that multiplies entry k of agent i's own action (padded
         # entries point at row 0; they always meet a zero action difference).
         # With shared parameters every agent's critic input starts with its own observation and action.
@@ -604,24 +606,11 @@ class MADDPG:
         # Actor loss: critic i on the buffer's joint action with agent i's own action from its actor. The
         # critic's first layer is linear, so its pre-activation is the buffer one (no gradient) plus
         # (a_i - a_i^buffer) times the rows of agent i's action: only those rows meet the actor's gradient.
-        # The critic part's gradient (to the own action) is computed directly (BatchedMLP.tail_delta_grad);
-        # autograd then takes it, and the logits' regulariser, through the Gumbel-softmax and the actor.
-        logits = self.actor(obs_t)  # [A, B, max_act]
-        own = gumbel_softmax(logits, self.masks, self.generator, fast=True)  # [A, B, max_act]
-        real = th.where(self.act_mask, logits, 0.0) if self._act_padded else logits  # padded logits: 0
-        reg = real.pow(2).sum(-1) / self._act_counts
-        reg_loss = self._over_agents(cfg.actor_reg * reg.mean(dim=1))
-        with th.no_grad():
-            base = self.critic.first(critic_in)  # [A, B, hidden], the just-updated critic
-            own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
-            delta = own.detach() - batch.actions.transpose(0, 1)
-            # d actor_loss / d q_pi: autograd's -w_i / B for the -mean of each agent's Q (w: 1 unshared)
-            weights = self._ones if self.agent_weights is None else self.agent_weights
-            grad_q = (-weights.unsqueeze(1) / delta.shape[1]).expand(-1, delta.shape[1]).unsqueeze(-1)
-            q_pi, grad_own = self.critic.tail_delta_grad(base, delta, own_weights, grad_q)  # base overwritten
-            actor_loss = self._over_agents(-q_pi.squeeze(-1).mean(dim=1) + cfg.actor_reg * reg.mean(dim=1))
+        # Its gradient is computed without autograd's graph (one action segment, no padded actions) or with
+        # it only from the own action back (the critic part is direct: BatchedMLP.tail_delta_grad).
         self.actor_opt.zero_grad(set_to_none=True)
-        th.autograd.backward((own, reg_loss), (grad_own, None))
+        step = self._direct_actor_grad if self._plain_actions else self._actor_grad
+        actor_loss = step(obs_t, critic_in, batch.actions.transpose(0, 1))
         self.actor.per_model_grad_norm_clip_(cfg.max_grad_norm)
         self.actor_opt.step()
 
@@ -630,6 +619,57 @@ class MADDPG:
                 th._foreach_lerp_(tgt._params, net._params, cfg.tau)
         self.last_losses = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
         return self.last_losses
+
+    def _q_pi_grad(
+        self, critic_in: th.Tensor, own: th.Tensor, buffer_actions: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Each agent's ``Q_i`` with its own action ``own`` (``[A, B]``), and the gradient of the actor loss's
+        ``-sum_i w_i mean_b Q_i`` with respect to ``own`` (autograd's numbers: ``-w_i / B`` into the critic's
+        tail, :meth:`BatchedMLP.tail_delta_grad`)."""
+        with th.no_grad():
+            base = self.critic.first(critic_in)  # [A, B, hidden], the just-updated critic
+            own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
+            delta = own - buffer_actions
+            weights = self._ones if self.agent_weights is None else self.agent_weights
+            grad_q = (-weights.unsqueeze(1) / delta.shape[1]).expand(-1, delta.shape[1]).unsqueeze(-1)
+            q_pi, grad_own = self.critic.tail_delta_grad(base, delta, own_weights, grad_q)  # base overwritten
+        return q_pi.squeeze(-1), grad_own
+
+    def _actor_loss(self, q_pi: th.Tensor, reg: th.Tensor) -> th.Tensor:
+        """``sum_i w_i (-mean_b Q_i + actor_reg * mean_b reg_i)``, the actor loss's value."""
+        return self._over_agents(-q_pi.mean(dim=1) + self.config.actor_reg * reg.mean(dim=1))
+
+    def _actor_grad(self, obs_t: th.Tensor, critic_in: th.Tensor, buffer_actions: th.Tensor) -> th.Tensor:
+        """The actors' gradients with autograd from the own action back (any action segments, padding);
+        returns the actor loss."""
+        logits = self.actor(obs_t)  # [A, B, max_act]
+        own = gumbel_softmax(logits, self.masks, self.generator, fast=True)  # [A, B, max_act]
+        real = th.where(self.act_mask, logits, 0.0) if self._act_padded else logits  # padded logits: 0
+        reg = real.pow(2).sum(-1) / self._act_counts
+        reg_loss = self._over_agents(self.config.actor_reg * reg.mean(dim=1))
+        q_pi, grad_own = self._q_pi_grad(critic_in, own.detach(), buffer_actions)
+        th.autograd.backward((own, reg_loss), (grad_own, None))
+        return self._actor_loss(q_pi, reg.detach())
+
+    @th.no_grad()
+    def _direct_actor_grad(
+        self, obs_t: th.Tensor, critic_in: th.Tensor, buffer_actions: th.Tensor
+    ) -> th.Tensor:
+        """:meth:`_actor_grad` without a graph, for one action segment and no padded actions: the same
+        forward, Gumbel draws and softmax, then autograd's formulas backward (the softmax's from
+        :func:`~sb3_marlsec.marl.layout.softmax_with_grad`; the regulariser's ``mul``, ``mean``, ``div``,
+        ``sum`` and ``pow``), bit for bit (``tests/test_maddpg.py``); returns the actor loss."""
+        logits, tape = self.actor.forward_with_tape(obs_t)
+        own, softmax_grad = softmax_with_grad(gumbel_perturbed(logits, self.generator))
+        reg = logits.pow(2).sum(-1) / self._act_counts
+        q_pi, grad_own = self._q_pi_grad(critic_in, own, buffer_actions)
+        weights = self._ones if self.agent_weights is None else self.agent_weights
+        grad_reg = (weights * self.config.actor_reg).unsqueeze(1).expand(-1, logits.shape[1]) / logits.shape[
+            1
+        ]
+        grad_reg = (grad_reg / self._act_counts).unsqueeze(-1).expand_as(logits) * (2.0 * logits)
+        self.actor.backward_grad_(tape, grad_reg.add_(softmax_grad(grad_own)))
+        return self._actor_loss(q_pi, reg)
 
     # -- checkpoints ------------------------------------------------------------------------------
 
