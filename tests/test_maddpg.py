@@ -267,6 +267,34 @@ def test_squared_error_grad_is_autograds_bit_for_bit(hidden, shared, batch):
             assert not any(p.grad.requires_grad for p in net.parameters())
 
 
+@pytest.mark.parametrize("hidden", [[], [64, 8]])
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("batch", [9, batched_mod._MIN_ROWS + 6])
+def test_forward_with_tape_and_backward_grad_are_autograds_bit_for_bit(hidden, shared, batch):
+    """A forward without a graph and its backward from a given output gradient (an actor's 5 logits; the
+    upstream gradient contiguous or transposed) give ``forward``'s outputs and ``out.backward(grad)``'s
+    parameter gradients, in the parameters' layout; a frozen parameter gets none."""
+    th.manual_seed(6)
+    net = GroupedMLP([0, 1, 0], 70, hidden, 5) if shared else BatchedMLP(3, 70, hidden, 5)
+    x = th.randn(3, batch, 70)
+    upstream = th.randn(3, batch, 5)
+    for up in (upstream, upstream.transpose(1, 2).contiguous().transpose(1, 2)):
+        net.zero_grad(set_to_none=True)
+        want_out = net(x)
+        want_out.backward(up)
+        want = [p.grad.clone() for p in net.parameters()]
+        net.zero_grad(set_to_none=True)
+        out, tape = net.forward_with_tape(x)
+        assert th.equal(out, want_out.detach()) and not out.requires_grad
+        net.backward_grad_(tape, up)
+        for p, g in zip(net.parameters(), want, strict=True):
+            assert th.equal(p.grad, g) and p.grad.is_contiguous()
+    net.zero_grad(set_to_none=True)
+    net.biases[0].requires_grad_(False)
+    net.backward_grad_(net.forward_with_tape(x)[1], upstream)
+    assert net.biases[0].grad is None and net.weights[0].grad is not None
+
+
 @pytest.mark.parametrize("hidden", [[5], [6, 5], [64, 64]])
 @pytest.mark.parametrize("shared", [False, True])
 @pytest.mark.parametrize("batch", [9, batched_mod._MIN_ROWS + 6])

@@ -25,11 +25,13 @@ hand-written backward then matches autograd's graph of the direct products to ro
 direct products, bit for bit as before. A transposed result is a view; the network's output then is a view
 made inside the autograd Function, which torch refuses to modify in place (MADDPG never does).
 
-Two steps of MADDPG's update need no autograd graph at all (session 25): a critic's TD regression
-(:meth:`BatchedMLP.squared_error_grad_`) and the actor loss's way through the critic to the own action
-(:meth:`BatchedMLP.tail_delta_grad`). Both call the same forward and backward (:func:`_forward`,
-:func:`_backward`) directly and start from the gradient autograd would hand them, computed by its formulas
-in its order, so their gradients are bit for bit ``loss.backward()``'s (``tests/test_maddpg.py``).
+MADDPG's update needs no autograd graph (session 25): a critic's TD regression
+(:meth:`BatchedMLP.squared_error_grad_`), the actor loss's way through the critic to the own action
+(:meth:`BatchedMLP.tail_delta_grad`) and the actor's own forward and backward
+(:meth:`BatchedMLP.forward_with_tape`, :meth:`BatchedMLP.backward_grad_`) call the same forward and
+backward (:func:`_forward`, :func:`_backward`) directly and start from the gradient autograd would hand
+them, computed by its formulas in its order, so their gradients are bit for bit ``loss.backward()``'s
+(``tests/test_maddpg.py``). Without the engine a 64x64 update at batch 1024 was about 10% faster.
 """
 
 from __future__ import annotations

@@ -664,11 +664,12 @@ class MADDPG:
         reg = logits.pow(2).sum(-1) / self._act_counts
         q_pi, grad_own = self._q_pi_grad(critic_in, own, buffer_actions)
         weights = self._ones if self.agent_weights is None else self.agent_weights
-        grad_reg = (weights * self.config.actor_reg).unsqueeze(1).expand(-1, logits.shape[1]) / logits.shape[
-            1
-        ]
-        grad_reg = (grad_reg / self._act_counts).unsqueeze(-1).expand_as(logits) * (2.0 * logits)
-        self.actor.backward_grad_(tape, grad_reg.add_(softmax_grad(grad_own)))
+        batch = logits.shape[1]
+        grad_reg = (weights * self.config.actor_reg).unsqueeze(1).expand(-1, batch) / batch  # mul, mean
+        grad_reg = (grad_reg / self._act_counts).unsqueeze(-1).expand_as(logits) * (
+            2.0 * logits
+        )  # div, sum, pow
+        self.actor.backward_grad_(tape, grad_reg.add_(softmax_grad(grad_own)))  # both reach the logits
         return self._actor_loss(q_pi, reg)
 
     # -- checkpoints ------------------------------------------------------------------------------
