@@ -291,8 +291,12 @@ def test_forward_with_tape_and_backward_grad_are_autograds_bit_for_bit(hidden, s
             assert th.equal(p.grad, g) and p.grad.is_contiguous()
     net.zero_grad(set_to_none=True)
     net.biases[0].requires_grad_(False)
+    net(x).backward(upstream)
+    want = {name: p.grad.clone() for name, p in net.named_parameters() if p.grad is not None}
+    net.zero_grad(set_to_none=True)
     net.backward_grad_(net.forward_with_tape(x)[1], upstream)
-    assert net.biases[0].grad is None and net.weights[0].grad is not None
+    assert net.biases[0].grad is None and "biases.0" not in want
+    assert all(th.equal(p.grad, want[name]) for name, p in net.named_parameters() if name != "biases.0")
 
 
 @pytest.mark.parametrize("hidden", [[5], [6, 5], [64, 64]])
@@ -377,12 +381,18 @@ def _autograd_update_grads(algo, batch):
             "simple_adversary_v3",
             {"twin_critics": True, "local_critic": ["adversary_0"], "critic_net_arch": [64, 8]},
         ),
+        # the direct actor step: shared at batch >= 64 (the written-out softmax, index_add_ on a narrow
+        # layer), no hidden layer, narrow hidden layers, another regulariser weight
+        ("simple_spread_v3", {"share_parameters": True, "batch_size": 70, "actor_reg": 0.37}),
+        ("simple_spread_v3", {"net_arch": [], "batch_size": 70}),
+        ("simple_adversary_v3", {"net_arch": [64, 8], "batch_size": 70, "share_parameters": True}),
     ],
 )
 def test_update_gradients_are_the_autograd_updates_bit_for_bit(env_name, kw):
-    """``train_step`` computes the critics' gradients and the critic part of the actors' without autograd's
-    graph (session 25); its clipped gradients and losses are bit for bit those of the same update written
-    with ``loss.backward()``."""
+    """``train_step`` computes the critics' gradients and the actors' without autograd's graph (session 25;
+    where the actions have several segments or padding, autograd from the own action back); its clipped
+    gradients, losses and parameters after the step are bit for bit those of the same update written with
+    ``loss.backward()``."""
     algo = tiny(env_name, **kw).learn(300)
     batch = algo.buffer.sample(algo.config.batch_size, np.random.default_rng(5))
     ref = tiny(env_name, **kw).learn(300)  # the same run (not a deepcopy: that drops the local critics' hook)

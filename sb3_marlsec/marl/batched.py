@@ -25,13 +25,15 @@ hand-written backward then matches autograd's graph of the direct products to ro
 direct products, bit for bit as before. A transposed result is a view; the network's output then is a view
 made inside the autograd Function, which torch refuses to modify in place (MADDPG never does).
 
-MADDPG's update needs no autograd graph (session 25): a critic's TD regression
+MADDPG's update runs without autograd's graph (session 25): a critic's TD regression
 (:meth:`BatchedMLP.squared_error_grad_`), the actor loss's way through the critic to the own action
-(:meth:`BatchedMLP.tail_delta_grad`) and the actor's own forward and backward
-(:meth:`BatchedMLP.forward_with_tape`, :meth:`BatchedMLP.backward_grad_`) call the same forward and
-backward (:func:`_forward`, :func:`_backward`) directly and start from the gradient autograd would hand
-them, computed by its formulas in its order, so their gradients are bit for bit ``loss.backward()``'s
-(``tests/test_maddpg.py``). Without the engine a 64x64 update at batch 1024 was about 10% faster.
+(:meth:`BatchedMLP.tail_delta_grad`) and, where the actions are one segment without padding, the actor's
+own forward and backward (:meth:`BatchedMLP.forward_with_tape`, :meth:`BatchedMLP.backward_grad_`; other
+action layouts keep autograd from the own action back) call the same forward and backward
+(:func:`_forward`, :func:`_backward`) directly and start from the gradient autograd would hand them,
+computed by its formulas in its order, so their gradients are bit for bit ``loss.backward()``'s
+(``tests/test_maddpg.py``). On the AMD EPYC of session 25 the default 64x64 update at batch 1024 became
+x1.096 faster with one torch thread, x1.103 with two.
 """
 
 from __future__ import annotations
@@ -188,8 +190,8 @@ class _BatchedMLPFunction(th.autograd.Function):
 
 
 class Tape(NamedTuple):
-    """A forward pass kept for :meth:`BatchedMLP.backward_grad_`: each layer's input after its ReLU, and
-    each agent's weights."""
+    """A forward pass kept for :meth:`BatchedMLP.backward_grad_`: each layer's input (the network's input,
+    then each hidden layer's output after its ReLU), and each agent's weights."""
 
     inputs: list[th.Tensor]
     weights: list[th.Tensor]

@@ -159,7 +159,8 @@ def softmax_with_grad(x: th.Tensor) -> tuple[th.Tensor, Callable[[th.Tensor], th
     with respect to ``x``: the numbers of autograd's backward through :func:`_softmax` (through
     :class:`_ShortSoftmax`'s backward where it takes one, else autograd's formulas for the written-out
     graph: ``a / b``: ``g / b`` and ``-g (a / b) / b`` summed over the broadcast entries; ``sum``:
-    expanded; ``exp``: ``g e``), bit for bit (``tests/test_maddpg.py``)."""
+    expanded; ``exp``: ``g e``), bit for bit (``tests/test_maddpg.py``). The returned function runs under
+    its caller's grad mode (call it without a graph, as MADDPG's update does)."""
     if _short(x):
         y, saved = _short_softmax(x)
         return y, functools.partial(_short_softmax_grad, saved)

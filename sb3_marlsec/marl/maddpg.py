@@ -623,7 +623,7 @@ class MADDPG:
     def _q_pi_grad(
         self, critic_in: th.Tensor, own: th.Tensor, buffer_actions: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
-        """Each agent's ``Q_i`` with its own action ``own`` (``[A, B]``), and the gradient of the actor loss's
+        """Each agent's ``Q_i`` (``[A, B]``) with its own action ``own``, and the gradient of the actor loss's
         ``-sum_i w_i mean_b Q_i`` with respect to ``own`` (autograd's numbers: ``-w_i / B`` into the critic's
         tail, :meth:`BatchedMLP.tail_delta_grad`)."""
         with th.no_grad():
@@ -666,9 +666,8 @@ class MADDPG:
         weights = self._ones if self.agent_weights is None else self.agent_weights
         batch = logits.shape[1]
         grad_reg = (weights * self.config.actor_reg).unsqueeze(1).expand(-1, batch) / batch  # mul, mean
-        grad_reg = (grad_reg / self._act_counts).unsqueeze(-1).expand_as(logits) * (
-            2.0 * logits
-        )  # div, sum, pow
+        grad_reg = (grad_reg / self._act_counts).unsqueeze(-1).expand_as(logits)  # div, sum
+        grad_reg = grad_reg * (2.0 * logits)  # pow
         self.actor.backward_grad_(tape, grad_reg.add_(softmax_grad(grad_own)))  # both reach the logits
         return self._actor_loss(q_pi, reg)
 
