@@ -3,11 +3,11 @@
 The per-agent baseline below does the same update (same batch, same losses) with one ``nn.Sequential``
 actor and critic and one Adam per agent, in a Python loop over agents — how MADDPG is usually written.
 Both run in this process on the same batches. The batched update also takes the actor loss through the
-critic's split first layer, computes its gradients without autograd's graph where the actions are one
-segment without padding (autograd's numbers, bit for bit: ``BatchedMLP.squared_error_grad_`` and friends) and
-uses fused Adam (``FusedAdam``: torch's fused kernel
-without ``Adam.step``'s per-step regrouping); the second baseline column ("loop, fused") gives the loop
-torch's fused Adam and the same written-out softmax, so the part due to batching alone can be read off.
+critic's split first layer, computes its gradients without autograd's graph (autograd's numbers, bit for
+bit: ``BatchedMLP.squared_error_grad_`` and friends; the actor's own part where the actions are one segment
+without padding) and uses fused Adam (``FusedAdam``: torch's fused kernel without ``Adam.step``'s per-step
+regrouping); the second baseline column ("loop, fused") gives the loop torch's fused Adam and the same
+written-out softmax, so the part due to batching alone can be read off.
 
     python benchmarks/maddpg_speed.py [--env simple_spread_v3] [--updates 10] [--rounds 20] \
         [--net-arch 64,64] [--run runs/maddpg/simple_spread_v3/seed0] [--variants]

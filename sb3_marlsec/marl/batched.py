@@ -227,16 +227,16 @@ class BatchedMLP(nn.Module):
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         """``x``: ``[n_models, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all models)."""
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
-        return self._run(x, self._agent_layers(self._layers), input_relu=False)
+        return self._run(self._per_agent(x), self._agent_layers(self._layers), input_relu=False)
+
+    def _per_agent(self, x: th.Tensor) -> th.Tensor:
+        """``x`` as ``[n_agents, batch, in_dim]``: a ``[batch, in_dim]`` input expanded, shared by all."""
+        return x.unsqueeze(0).expand(self.n_agents, -1, -1) if x.dim() == 2 else x
 
     def first(self, x: th.Tensor) -> th.Tensor:
         """The first layer's pre-activation ``x W_0 + b_0`` (``[n_models, batch, hidden_0]``)."""
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
         ((weight, bias),) = self._agent_layers(self._layers[:1])
-        return _affine(bias, x, weight)
+        return _affine(bias, self._per_agent(x), weight)
 
     def tail(
         self, pre: th.Tensor, delta: th.Tensor | None = None, delta_weight: th.Tensor | None = None
@@ -291,10 +291,8 @@ class BatchedMLP(nn.Module):
     @th.no_grad()
     def forward_with_tape(self, x: th.Tensor) -> tuple[th.Tensor, Tape]:
         """:meth:`forward` without an autograd graph, and what :meth:`backward_grad_` needs from it."""
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.n_agents, -1, -1)
         layers = self._agent_layers(self._layers)
-        out, inputs = _forward(x, False, None, None, [t for layer in layers for t in layer])
+        out, inputs = _forward(self._per_agent(x), False, None, None, [t for layer in layers for t in layer])
         return out, Tape(inputs, [w for w, _ in layers])
 
     @th.no_grad()
@@ -311,8 +309,8 @@ class BatchedMLP(nn.Module):
                 continue
             g = self._model_grad(g)
             if param.grad is None:
-                # in the parameter's layout, as autograd's accumulation makes it: a narrow layer's weight
-                # gradient is a transposed view, which torch's fused CPU Adam would read wrongly
+                # in the parameter's layout, as autograd's accumulation makes it (a narrow layer's weight
+                # gradient is a transposed view; the clipping's sums round by the layout)
                 param.grad = g.contiguous()
             else:
                 param.grad.add_(g)

@@ -323,7 +323,8 @@ class MADDPG:
         # each agent's loss weight: 1 / the agents sharing its networks (None: all 1, no multiply)
         sizes = np.bincount(self.model_of)[self.model_of]
         self.agent_weights = th.tensor(1.0 / sizes).float() if self.config.share_parameters else None
-        self._ones = th.ones(lay.n_agents)
+        # the same as the gradients' coefficients (all 1 without sharing)
+        self._loss_weights = th.ones(lay.n_agents) if self.agent_weights is None else self.agent_weights
         self.shared_index = self._agent_first_index() if self.config.share_parameters else None
 
         self.num_timesteps = 0
@@ -630,8 +631,9 @@ class MADDPG:
             base = self.critic.first(critic_in)  # [A, B, hidden], the just-updated critic
             own_weights = self.critic.weights[0][self.agent_rows, self.own_rows]  # [A, max_act, hidden]
             delta = own - buffer_actions
-            weights = self._ones if self.agent_weights is None else self.agent_weights
-            grad_q = (-weights.unsqueeze(1) / delta.shape[1]).expand(-1, delta.shape[1]).unsqueeze(-1)
+            grad_q = (
+                (-self._loss_weights.unsqueeze(1) / delta.shape[1]).expand(-1, delta.shape[1]).unsqueeze(-1)
+            )
             q_pi, grad_own = self.critic.tail_delta_grad(base, delta, own_weights, grad_q)  # base overwritten
         return q_pi.squeeze(-1), grad_own
 
@@ -663,9 +665,10 @@ class MADDPG:
         own, softmax_grad = softmax_with_grad(gumbel_perturbed(logits, self.generator))
         reg = logits.pow(2).sum(-1) / self._act_counts
         q_pi, grad_own = self._q_pi_grad(critic_in, own, buffer_actions)
-        weights = self._ones if self.agent_weights is None else self.agent_weights
         batch = logits.shape[1]
-        grad_reg = (weights * self.config.actor_reg).unsqueeze(1).expand(-1, batch) / batch  # mul, mean
+        grad_reg = (self._loss_weights * self.config.actor_reg).unsqueeze(1).expand(
+            -1, batch
+        ) / batch  # mul, mean
         grad_reg = (grad_reg / self._act_counts).unsqueeze(-1).expand_as(logits)  # div, sum
         grad_reg = grad_reg * (2.0 * logits)  # pow
         self.actor.backward_grad_(tape, grad_reg.add_(softmax_grad(grad_own)))  # both reach the logits
