@@ -16,6 +16,7 @@ from typing import Any
 
 from sb3_marlsec import __version__
 from sb3_marlsec.envs import ENV_NAMES, SMAX_ENV_NAMES
+from sb3_marlsec.seeds import DEFAULT_RATES, RECON_SEED, REPORT_SEED
 
 #: every env name the CLI takes (MPE and SMAX)
 ALL_ENVS: tuple[str, ...] = (*ENV_NAMES, *SMAX_ENV_NAMES)
@@ -121,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
     p.add_argument("--episodes", type=int, default=1000, help="reconnaissance episodes to fit on")
     p.add_argument("--heldout", type=int, default=100, help="further episodes for the diagnostics")
-    p.add_argument("--seed", type=_seed, default=5_000_000_000, help="first reconnaissance episode's seed")
+    p.add_argument("--seed", type=_seed, default=RECON_SEED, help="first reconnaissance episode's seed")
     p.add_argument("--out", help="surrogate file (default runs/recon/<env>/<compromised>/surrogate.npz)")
     p.add_argument(
         "--airl-timesteps",
@@ -138,9 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--box", choices=("white", "black"), help="white (default), or with --from the saved attack's"
     )
-    p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
+    p.add_argument("--rates", type=_rates, default=list(DEFAULT_RATES))
     p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=_seed, default=4_000_000_000, help="first evaluation episode's seed")
+    p.add_argument("--seed", type=_seed, default=REPORT_SEED, help="first evaluation episode's seed")
     p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
     p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
     p.add_argument("--json", metavar="F", help="also write the results as JSON")
@@ -159,9 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated envs (default simple_spread_v3,simple_adversary_v3)",
     )
     p.add_argument("--box", default="white,black", help="white, black, or white,black (default)")
-    p.add_argument("--rates", type=_rates, default=[0.0, 0.25, 0.5, 0.75, 1.0])
+    p.add_argument("--rates", type=_rates, default=list(DEFAULT_RATES))
     p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=_seed, default=4_000_000_000, help="first evaluation episode's seed")
+    p.add_argument("--seed", type=_seed, default=REPORT_SEED, help="first evaluation episode's seed")
     p.add_argument("--out", default="reports", help="folder for report.md, attack_rates.png, results.json")
     p.add_argument("--results", metavar="F", help="re-render a results.json instead of measuring")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
@@ -173,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--box", choices=("white", "black"), help="white (default), or with --from the saved attack's"
     )
     p.add_argument("--rate", type=float, default=1.0)
-    p.add_argument("--seed", type=_seed, default=4_000_000_000, help="the episode's seed")
+    p.add_argument("--seed", type=_seed, default=REPORT_SEED, help="the episode's seed")
     p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
     p.add_argument("--gif", metavar="F", help="write the episode as an animated GIF")
     p.add_argument(
@@ -234,8 +235,9 @@ def _zoo(args: argparse.Namespace) -> int:
 
 
 def _train_team(args: argparse.Namespace) -> int:
+    from sb3_marlsec.hyperparams import parse_overrides
     from sb3_marlsec.marl.malloc import retain_freed_memory
-    from sb3_marlsec.training import parse_overrides, train_team
+    from sb3_marlsec.runs.team import train_team
 
     if args.timesteps is not None and args.timesteps < 1:
         raise UsageError(f"train-team: --timesteps must be >= 1, got {args.timesteps}")
@@ -272,10 +274,10 @@ def _threads(command: str, threads: int | None) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from sb3_marlsec.attack_training import train_attack
     from sb3_marlsec.attacks.learned import ALGOS
     from sb3_marlsec.evaluation.stats import format_ci
-    from sb3_marlsec.training import parse_overrides
+    from sb3_marlsec.hyperparams import parse_overrides
+    from sb3_marlsec.runs.attack import train_attack
 
     if args.algo is not None and args.algo not in ALGOS:
         raise UsageError(f"train: unknown --algo {args.algo!r}; valid: {'|'.join(ALGOS)}")
@@ -313,10 +315,10 @@ def _train(args: argparse.Namespace) -> int:
 
 def _recon(args: argparse.Namespace) -> int:
     from sb3_marlsec.blackbox import build_surrogate, default_surrogate_path
-    from sb3_marlsec.demo import default_compromised, default_team
-    from sb3_marlsec.envs import make_env
+    from sb3_marlsec.envs import default_compromised, make_env
     from sb3_marlsec.serialization import json_safe
     from sb3_marlsec.teams import as_team
+    from sb3_marlsec.zoo_manifest import default_team
 
     if args.episodes < 2 or args.heldout < 1:
         raise UsageError(
@@ -350,7 +352,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from sb3_marlsec.attacks import ATTACK_NAMES
     from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
     from sb3_marlsec.evaluation.stats import format_ci
-    from sb3_marlsec.report import resolve_attack
+    from sb3_marlsec.resolve import resolve_attack
     from sb3_marlsec.serialization import atomic_write_bytes, check_writable_file, json_safe
 
     _threads("evaluate", args.threads)
@@ -412,7 +414,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     from sb3_marlsec.attacks import ATTACK_NAMES
-    from sb3_marlsec.report import learned_timing_variants, resolve_attack, sweep, write_report
+    from sb3_marlsec.report import sweep, write_report
+    from sb3_marlsec.resolve import learned_timing_variants, resolve_attack
 
     _threads("report", args.threads)
     if Path(args.out).exists() and not Path(args.out).is_dir():  # before anything is measured
@@ -485,7 +488,7 @@ def _read_results(path: Path) -> list[dict[str, Any]]:
 
 def _enjoy(args: argparse.Namespace) -> int:
     from sb3_marlsec.enjoy import replay, write_gif
-    from sb3_marlsec.report import resolve_attack
+    from sb3_marlsec.resolve import resolve_attack
     from sb3_marlsec.serialization import check_writable_file
     from sb3_marlsec.wrappers.timing import check_rate
 

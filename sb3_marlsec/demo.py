@@ -1,8 +1,8 @@
 """The end-to-end job on the embedded default: a zoo team, ``G_m``, a DDPG zero-sum attacker, measured.
 
 1. load the victim team from the zoo (sha256-checked, never unpickled);
-2. wrap env + team into ``G_m`` for one cooperating agent (seed Sec. 3.1) and run the contract check;
-3. train SB3 DDPG on ``G_m`` with the zero-sum objective (seed Eq. 15, white box);
+2. wrap env + team into ``G_m`` for one cooperating agent (the paper's Sec. 3.1) and run the contract check;
+3. train SB3 DDPG on ``G_m`` with the zero-sum objective (the paper's Eq. 15, white box);
 4. measure the team reward with the attacker off (rate 0) and on, on seeds never used in training,
    with 95% confidence intervals, and check the team did not change.
 """
@@ -18,33 +18,17 @@ from typing import Any
 import numpy as np
 from stable_baselines3 import DDPG
 
-from sb3_marlsec import zoo
 from sb3_marlsec.attacks.learned import RUN_KEYS
-from sb3_marlsec.envs import make_env
-from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
+from sb3_marlsec.envs import default_compromised, make_env
 from sb3_marlsec.evaluation import evaluate_on_gm
 from sb3_marlsec.evaluation.stats import format_ci
 from sb3_marlsec.hyperparams import load_hyperparams, make_action_noise
+from sb3_marlsec.seeds import EVAL_SEED_OFFSET
 from sb3_marlsec.serialization import atomic_write_bytes, json_safe
 from sb3_marlsec.teams import as_team
 from sb3_marlsec.testing import check_compromised_env
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
-
-#: Evaluation seeds start here, far from the training seed range.
-EVAL_SEED_OFFSET = 1_000_000
-
-
-def default_compromised(env_name: str) -> str:
-    """The first cooperating agent of ``env_name`` (never the opponent in competitive scenarios)."""
-    agents = list(make_env(env_name).possible_agents)
-    return next((a for a in agents if a.split("_")[0] not in OPPONENT_PREFIXES), agents[0])
-
-
-def default_team(env_name: str) -> str:
-    """The zoo's best victim for ``env_name``: its QMIX or MADDPG team if it has one, else the random one."""
-    ids = {entry.id for entry in zoo.list()}
-    trained = next((f"{algo}/{env_name}" for algo in ("qmix", "maddpg") if f"{algo}/{env_name}" in ids), None)
-    return f"zoo:{trained or f'random/{env_name}'}"
+from sb3_marlsec.zoo_manifest import default_team
 
 
 def run_demo(

@@ -132,3 +132,14 @@ def resume_changes(
             )
         changed[key] = value
     return changed
+
+
+def parse_overrides(pairs: list[str]) -> dict[str, Any]:
+    """``["batch_size=512", "net_arch=[128,128]"]`` -> a dict, values read as YAML (never ``eval``'d)."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"hyperparameter override {pair!r} is not KEY=VALUE")
+        out[key.strip()] = yaml.safe_load(value)
+    return out

@@ -1,7 +1,6 @@
-"""The seed's Table 2 and Fig. 4 from our own measurements: every attack at every attack rate.
+"""The paper's Table 2 and Fig. 4 from our own measurements: every attack at every attack rate.
 
-:func:`resolve_attack` finds an attacker (a saved file or run folder, else the zoo's, else -- for the
-replacement attacks only -- a freshly calibrated one); :func:`sweep` measures attacks x rates with
+:func:`~sb3_marlsec.resolve.resolve_attack` finds the attackers; :func:`sweep` measures attacks x rates with
 :func:`~sb3_marlsec.evaluation.evaluate_attack` on the same test episodes; :func:`markdown_table` and
 :func:`plot` render the results, which :func:`write_report` puts in one folder (``marlsec report``).
 """
@@ -16,15 +15,12 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from sb3_marlsec.attacks import ATTACK_NAMES, LEARNED_OBJECTIVES, Attack, load_attack, make_attack
+from sb3_marlsec.attacks import Attack
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.evaluation.stats import format_ci
+from sb3_marlsec.seeds import DEFAULT_RATES, REPORT_SEED
 from sb3_marlsec.serialization import atomic_write_bytes, json_safe
 
-#: First test seed of the report's episodes: apart from training (1e7..), validation (1e9..),
-#: test-of-teams (2e9..) and calibration (3e9..) seeds.
-REPORT_SEED = 4_000_000_000
-DEFAULT_RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: A cell counts for its nominal rate only if the realised rate is within this of it (issue 4: ±0.05).
 RATE_TOLERANCE = 0.05
 #: The seed paper's strongest white-box / black-box cell of Table 2 per env and rate (metric, DESIGN.md §5).
@@ -37,121 +33,9 @@ SEED_TABLE2: dict[str, dict[str, dict[float, float]]] = {
 }
 
 
-def resolve_attack(
-    name: str,
-    env_name: str,
-    *,
-    box: str | None = None,
-    team: Any = None,
-    compromised: str | None = None,
-    source: str | os.PathLike[str] | None = None,
-    surrogate: Any = None,
-    timing: str | None = None,
-) -> Attack:
-    """The attacker to measure.
-
-    :param timing: ``"learned"``: the zoo's learned-timing variant of a learned attack (``source`` unset).
-
-    :param surrogate: black box: the surrogate (or its path) a freshly built ``random``/``timed`` attack
-        reads (given, it is used instead of the zoo's attacker; learned attackers carry the surrogate they
-        were trained with); default: the zoo's attacker, else
-        :func:`~sb3_marlsec.blackbox.default_surrogate_path` (written by ``marlsec recon``).
-
-    :param source: a saved attack (``.npz``) or a ``marlsec train`` run folder (its ``best_attack.npz``);
-        default: the zoo's ``<name>-<box>/<env_name>``; if the zoo has none, ``random`` and ``timed`` are
-        built and calibrated here, and a learned attack is an error (train it first).
-    :param team: the victims, if not the team the attacker was trained against.
-    :param box: ``"white"`` (default) or ``"black"``; with ``source``, the box the saved attack must be in
-        (default: whichever it is).
-    :raises ValueError: for an unknown attack, or a learned attack with nowhere to load it from, or a saved
-        attack of another box or env than asked for, or a surrogate given with one (it carries its own).
-    """
-    from sb3_marlsec import zoo
-    from sb3_marlsec.demo import default_compromised, default_team
-
-    if name not in ATTACK_NAMES:
-        raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
-    requested_box, box = box, box or "white"
-    if source is not None and surrogate is not None:
-        raise ValueError(
-            f"a saved attack ({str(source)!r}) carries the surrogate it was made with; a surrogate is only "
-            "for a random or timed black-box attack built here (without a saved attack)"
-        )
-    if timing is not None and source is None:
-        if name not in LEARNED_OBJECTIVES:
-            raise ValueError(
-                f"timing {timing!r} is for learned attacks {list(LEARNED_OBJECTIVES)}, not {name!r}"
-            )
-        attack = zoo.load_attack(name, env_name, box=box, timing=timing, team=team)
-    elif source is not None:
-        path = Path(source)
-        if path.is_dir():
-            path = path / "best_attack.npz"
-        if not path.is_file():
-            raise FileNotFoundError(f"no saved attack at {str(path)!r}")
-        attack = load_attack(path, team=team)
-        if requested_box is not None and attack.box != requested_box:
-            raise ValueError(f"{str(path)!r} holds a {attack.box}-box attack, not {requested_box}-box")
-        if attack.env_name != env_name:
-            raise ValueError(f"{str(path)!r} holds an attack on {attack.env_name!r}, not on {env_name!r}")
-    elif surrogate is not None and box != "black":
-        raise ValueError(
-            f"a surrogate is for the black box; got box={box!r} (valid with a surrogate: 'black')"
-        )
-    elif (surrogate is None or name in LEARNED_OBJECTIVES) and f"{name}-{box}/{env_name}" in {
-        e.id for e in zoo.list()
-    }:  # a learned attacker carries the surrogate it was trained with
-        attack = zoo.load_attack(name, env_name, box=box, team=team)
-    elif name in LEARNED_OBJECTIVES:
-        raise ValueError(
-            f"the zoo has no {name}-{box}/{env_name} attacker: train one with `marlsec train --attack {name} "
-            f"--box {box} --env {env_name}` and pass its run folder"
-        )
-    else:
-        m = compromised or default_compromised(env_name)
-        kwargs: dict[str, Any] = {}
-        if box == "black":
-            from sb3_marlsec.blackbox import default_surrogate_path
-
-            found = surrogate if surrogate is not None else default_surrogate_path(env_name, m)
-            if isinstance(found, (str, os.PathLike)) and not Path(found).is_file():
-                raise FileNotFoundError(f"no surrogate at {str(found)!r}: run `marlsec recon` first")
-            kwargs["surrogate"] = found
-        attack = make_attack(
-            name,
-            team=team if team is not None else default_team(env_name),
-            env_name=env_name,
-            compromised=m,
-            box=box,
-            **kwargs,
-        ).learn()
-    if name != attack.name:
-        raise ValueError(f"{str(source)!r} holds a {attack.name!r} attack, not {name!r}")
-    if compromised and compromised not in attack.team.agents:
-        raise ValueError(f"unknown compromised agent {compromised!r}; valid: {list(attack.team.agents)}")
-    if compromised and compromised != attack.compromised:
-        raise ValueError(
-            f"the {name} attacker controls {attack.compromised!r}, not {compromised!r}; train one for it"
-        )
-    return attack
-
-
 def _pm(half_width: float | None) -> str:
     """`` ± x`` (percentage points) for a drop's CI half-width, if the results carry a finite one."""
     return "" if half_width is None or not math.isfinite(half_width) else f" ± {100 * half_width:.1f}"
-
-
-def learned_timing_variants(env_name: str, box: str) -> dict[str, Attack]:
-    """The zoo's learned-timing attackers for ``env_name`` in ``box`` (``timing="learned"``, beyond DESIGN.md
-    §4), keyed ``"<attack> (learned timing)"``: their own rows in the report, next to the four attacks."""
-    from sb3_marlsec import zoo
-
-    ids = {e.id for e in zoo.list()}
-    return {
-        f"{name} (learned timing)": zoo.load_attack(name, env_name, box=box, timing="learned")
-        for name in LEARNED_OBJECTIVES
-        if zoo.attack_id(name, env_name, box, "learned") in ids
-    }
 
 
 def sweep(

@@ -1,8 +1,9 @@
 """The adversary zoo: pretrained victim teams and attackers, loaded safely in one call.
 
 Artefacts live in the top-level ``zoo/`` folder beside ``zoo/manifest.json``, which lists each entry's id,
-kind, env, file, sha256 and model card. Loading never unpickles (files are ``.npz`` read with
-``allow_pickle=False``) and checks every file's sha256 against the manifest first.
+kind, env, file, sha256 and model card (:mod:`sb3_marlsec.zoo_manifest` reads it). Loading never unpickles
+(files are ``.npz`` read with ``allow_pickle=False``) and checks every file's sha256 against the manifest
+first.
 
 >>> from sb3_marlsec import zoo
 >>> team = zoo.load_team("maddpg", "simple_spread_v3")
@@ -10,146 +11,55 @@ kind, env, file, sha256 and model card. Loading never unpickles (files are ``.np
 
 from __future__ import annotations
 
-import builtins
-import contextlib
-import json
 import os
-from collections.abc import Iterator
-from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
-from sb3_marlsec._paths import data_dir
-from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
-from sb3_marlsec.teams.base import Team
+from sb3_marlsec.attacks import Attack
+from sb3_marlsec.attacks import load_attack as load_attack_file
+from sb3_marlsec.teams import Team
+from sb3_marlsec.teams import load_zoo_team as load_team_id
+from sb3_marlsec.zoo_manifest import (
+    ATTACK_TIMINGS,
+    ENTRY_KINDS,
+    MANIFEST,
+    ZOO_ENV_VAR,
+    ZOO_PREFIX,
+    ZooEntry,
+    ZooError,
+    add_entry,
+    attack_id,
+    default_team,
+    get_entry,
+    list_entries,
+    verified_path,
+    zoo_root,
+)
 
-MANIFEST = "manifest.json"
-ENTRY_KINDS = ("team", "attack")
-#: Environment variable naming another zoo folder (one with its own manifest.json).
-ZOO_ENV_VAR = "MARLSEC_ZOO"
-
-
-class ZooError(LookupError):
-    """A zoo entry is unknown, or its file is missing or does not match the manifest's sha256."""
-
-
-@dataclass(frozen=True)
-class ZooEntry:
-    """One zoo artefact.
-
-    :param id: ``"<algo>/<env>"`` for teams, ``"<attack>-<box>/<env>"`` for attacks
-        (``"<attack>-<box>-learned/<env>"`` for a learned attacker with ``timing="learned"``).
-    :param kind: ``"team"`` or ``"attack"``.
-    :param algo: the team's algorithm, or the attack's name.
-    :param env: the environment name.
-    :param box: ``"white"``/``"black"`` for attacks, None for teams.
-    :param file: the artefact's path relative to the zoo folder.
-    :param sha256: the artefact's expected sha256.
-    :param card: the model card's path relative to the zoo folder.
-    :param root: the zoo folder.
-    """
-
-    id: str
-    kind: str
-    algo: str
-    env: str
-    box: str | None
-    file: str
-    sha256: str
-    card: str
-    root: str
-
-    @property
-    def path(self) -> Path:
-        """Absolute path of the artefact."""
-        return Path(self.root) / self.file
-
-    @property
-    def card_path(self) -> Path:
-        """Absolute path of the model card."""
-        return Path(self.root) / self.card
-
-
-def zoo_root() -> Path:
-    """The zoo folder: ``$MARLSEC_ZOO`` if set, else the ``zoo/`` folder of this source tree or wheel."""
-    return data_dir("zoo", ZOO_ENV_VAR)
-
-
-def list_entries(root: str | os.PathLike[str] | None = None) -> builtins.list[ZooEntry]:
-    """Every entry of the manifest, in manifest order."""
-    root = Path(root) if root is not None else zoo_root()
-    manifest = root / MANIFEST
-    if not manifest.is_file():
-        raise ZooError(f"no zoo manifest at {str(manifest)!r} (set ${ZOO_ENV_VAR} to a zoo folder)")
-    try:
-        data = json.loads(manifest.read_text())
-        entries = data["entries"]
-        return [ZooEntry(root=str(root), **entry) for entry in entries]
-    except (ValueError, TypeError, KeyError, AttributeError) as err:  # bad JSON, fields or shape
-        fields = [f for f in ZooEntry.__dataclass_fields__ if f != "root"]
-        raise ZooError(
-            f"zoo manifest {str(manifest)!r} is not readable ({type(err).__name__}: {err}); expected "
-            f'{{"entries": [{{...}}, ...]}} with the fields {fields}'
-        ) from err
-
-
-def get_entry(
-    entry_id: str, *, kind: str | None = None, root: str | os.PathLike[str] | None = None
-) -> ZooEntry:
-    """The entry ``entry_id`` (of ``kind``, if given).
-
-    :raises ZooError: for an unknown entry, listing the known ones.
-    """
-    entries = list_entries(root)
-    for entry in entries:
-        if entry.id == entry_id and (kind is None or entry.kind == kind):
-            return entry
-    known = [e.id for e in entries if kind is None or e.kind == kind]
-    raise ZooError(f"unknown zoo {kind or 'entry'} {entry_id!r}; known: {known}")
-
-
-def verified_path(entry: ZooEntry) -> Path:
-    """The entry's file, after checking it exists and matches the manifest's sha256.
-
-    :raises ZooError: naming the entry and the file.
-    """
-    path = entry.path
-    if not path.is_file():
-        raise ZooError(f"zoo entry {entry.id!r}: file {str(path)!r} is missing")
-    actual = sha256_file(path)
-    if actual != entry.sha256:
-        raise ZooError(
-            f"zoo entry {entry.id!r}: file {str(path)!r} has sha256 {actual}, "
-            f"the manifest says {entry.sha256}; refusing to load it"
-        )
-    return path
-
-
-def load_team_id(entry_id: str, *, root: str | os.PathLike[str] | None = None) -> Team:
-    """Load team entry ``entry_id`` (``"<algo>/<env>"``), sha256-checked, never unpickled."""
-    team = Team.load(verified_path(get_entry(entry_id, kind="team", root=root)))
-    if root is None and ZOO_ENV_VAR not in os.environ:  # the packaged zoo: an attack names the id
-        team.source, team.source_sha256 = f"zoo:{entry_id}", None  # (the zoo checks its own sha256s)
-    return team
+__all__ = [
+    "ATTACK_TIMINGS",
+    "ENTRY_KINDS",
+    "MANIFEST",
+    "ZOO_ENV_VAR",
+    "ZOO_PREFIX",
+    "ZooEntry",
+    "ZooError",
+    "add_entry",
+    "attack_id",
+    "default_team",
+    "get_entry",
+    "list",
+    "list_entries",
+    "load_attack",
+    "load_team",
+    "load_team_id",
+    "verified_path",
+    "zoo_root",
+]
 
 
 def load_team(algo: str, env: str, *, root: str | os.PathLike[str] | None = None) -> Team:
     """Load the zoo's ``algo`` team for ``env``, e.g. ``load_team("maddpg", "simple_spread_v3")``."""
     return load_team_id(f"{algo}/{env}", root=root)
-
-
-#: Zoo attacker variants by timing: None is each attack's own (DESIGN.md §4), "learned" the budgeted gate.
-ATTACK_TIMINGS: tuple[str | None, ...] = (None, "learned")
-
-
-def attack_id(attack: str, env: str, box: str, timing: str | None = None) -> str:
-    """The zoo id of an attacker: ``"<attack>-<box>/<env>"``, or ``"<attack>-<box>-learned/<env>"``.
-
-    :raises ValueError: for a timing not in :data:`ATTACK_TIMINGS`.
-    """
-    if timing not in ATTACK_TIMINGS:
-        raise ValueError(f"unknown zoo attacker timing {timing!r}; valid: {builtins.list(ATTACK_TIMINGS)}")
-    return f"{attack}-{box}{'' if timing is None else '-' + timing}/{env}"
 
 
 def load_attack(
@@ -160,87 +70,16 @@ def load_attack(
     timing: str | None = None,
     team: Any = None,
     root: str | os.PathLike[str] | None = None,
-) -> Any:
+) -> Attack:
     """Load the zoo's ``attack`` attacker for ``env`` in ``box``, sha256-checked, never unpickled.
 
-    :param timing: None for the attack as DESIGN.md §4 defines it; ``"learned"`` for the variant that
-        chooses its own steps within the attack budget (where the zoo has one).
+    :param timing: None for the attack's own timing; ``"learned"`` for the variant that chooses its own
+        steps within the attack budget (where the zoo has one).
     :param team: the victims; default: the zoo team the attacker was trained against.
     """
     entry = get_entry(attack_id(attack, env, box, timing), kind="attack", root=root)
-    path = verified_path(entry)
-    from sb3_marlsec.attacks import load_attack as load_attack_file  # attacks build on the zoo, not back
-
-    return load_attack_file(path, team=team)
+    return load_attack_file(verified_path(entry), team=team)
 
 
-def add_entry(
-    *,
-    kind: str,
-    algo: str,
-    env: str,
-    file: str | os.PathLike[str],
-    card: str | os.PathLike[str],
-    box: str | None = None,
-    timing: str | None = None,
-    root: str | os.PathLike[str] | None = None,
-) -> ZooEntry:
-    """Add (or replace) an entry in the manifest, hashing its file; the manifest is written atomically.
-
-    ``file`` and ``card`` must lie inside the zoo folder; ``timing`` names an attacker variant (see
-    :func:`attack_id`).
-    """
-    if kind not in ENTRY_KINDS:
-        raise ValueError(f"unknown zoo entry kind {kind!r}; valid: {builtins.list(ENTRY_KINDS)}")
-    root = Path(root) if root is not None else zoo_root()
-    rel = {}
-    for name, value in (("file", file), ("card", card)):
-        path = Path(value).resolve()
-        try:
-            rel[name] = path.relative_to(root.resolve()).as_posix()
-        except ValueError as err:
-            raise ValueError(f"{name} {str(path)!r} is outside the zoo folder {str(root)!r}") from err
-        if not path.is_file():
-            raise FileNotFoundError(f"{name} {str(path)!r} does not exist")
-    entry_id = f"{algo}/{env}" if kind == "team" else attack_id(algo, env, str(box), timing)
-    entry = ZooEntry(
-        id=entry_id,
-        kind=kind,
-        algo=algo,
-        env=env,
-        box=box,
-        file=rel["file"],
-        sha256=sha256_file(root / rel["file"]),
-        card=rel["card"],
-        root=str(root),
-    )
-    manifest = root / MANIFEST
-    record = asdict(entry)
-    del record["root"]
-    with _manifest_lock(root):  # read-modify-write: two processes adding at once must not drop an entry
-        data: dict[str, Any] = json.loads(manifest.read_text()) if manifest.is_file() else {"entries": []}
-        records = [e for e in data["entries"] if not (e["id"] == entry_id and e["kind"] == kind)]
-        records.append(record)
-        data["entries"] = sorted(records, key=lambda e: (e["kind"], e["id"]))
-        atomic_write_bytes(manifest, (json.dumps(data, indent=2) + "\n").encode())
-    return entry
-
-
-@contextlib.contextmanager
-def _manifest_lock(root: Path) -> Iterator[None]:
-    """An exclusive advisory lock on ``root/.manifest.lock`` (POSIX ``flock``; a no-op where missing)."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - Windows
-        yield
-        return
-    with open(root / ".manifest.lock", "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-
-
-#: ``zoo.list()`` (API.md); named ``list_entries`` inside this module to keep the builtin usable.
+#: ``zoo.list()``: every entry of the manifest, in manifest order.
 list = list_entries

@@ -32,16 +32,17 @@ import torch
 import yaml
 
 from sb3_marlsec import zoo
-from sb3_marlsec.attack_training import default_attack_out, train_attack
 from sb3_marlsec.attacks import LEARNED_OBJECTIVES, load_attack
-from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import SMAX_ENV_NAMES
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.evaluation.stats import format_ci, mean_ci
-from sb3_marlsec.report import RATE_TOLERANCE, REPORT_SEED, SEED_TABLE2, fair_rate
-from sb3_marlsec.training import parse_overrides
+from sb3_marlsec.hyperparams import parse_overrides
+from sb3_marlsec.report import RATE_TOLERANCE, SEED_TABLE2, fair_rate
+from sb3_marlsec.runs.attack import default_attack_out, train_attack
+from sb3_marlsec.seeds import DEFAULT_RATES, REPORT_SEED
+from sb3_marlsec.zoo_manifest import default_team
 
-RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
+RATES = DEFAULT_RATES
 #: Said in every SMAX card (issue: SMAX numbers are not SMAC numbers).
 SMAX_NOTE = (
     "**SMAX numbers are not SMAC numbers**: the battles are JaxMARL 0.2.0's SMAX `3m`, an SC2-free\n"

@@ -22,7 +22,7 @@ import yaml
 from sb3_marlsec import zoo
 from sb3_marlsec.evaluation import evaluate_team
 from sb3_marlsec.evaluation.stats import format_ci
-from sb3_marlsec.marl.maddpg import TEST_SEED
+from sb3_marlsec.seeds import TEST_SEED
 from sb3_marlsec.teams import Team
 
 #: env -> (headline metric, goal, higher is better, the seed's figure)

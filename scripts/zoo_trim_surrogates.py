@@ -23,7 +23,7 @@ import torch
 from sb3_marlsec import zoo
 from sb3_marlsec.attacks import load_attack
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.report import REPORT_SEED
+from sb3_marlsec.seeds import REPORT_SEED
 from sb3_marlsec.teams.base import mask_kwargs
 
 

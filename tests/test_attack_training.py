@@ -9,13 +9,15 @@ import numpy as np
 import pytest
 import yaml
 
-from sb3_marlsec import attack_training, zoo
-from sb3_marlsec.attack_training import train_attack
+from sb3_marlsec import zoo
 from sb3_marlsec.attacks import LearnedAttack, ReplacingAttack, load_attack
 from sb3_marlsec.cli import main
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_attack
-from sb3_marlsec.report import markdown_table, resolve_attack
+from sb3_marlsec.report import markdown_table
+from sb3_marlsec.resolve import resolve_attack
+from sb3_marlsec.runs import attack as attack_training
+from sb3_marlsec.runs.attack import train_attack
 
 ENV = "simple_spread_v3"
 TEAM = "zoo:maddpg/simple_spread_v3"

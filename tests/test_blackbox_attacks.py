@@ -138,7 +138,7 @@ def test_black_box_strategic_timing_and_init_never_reach_the_white_box(surrogate
     # c(s) of a strategic timing in the black box comes from the clone of pi_m, never the victims'
     from sb3_marlsec import CompromisedAgentEnv
     from sb3_marlsec.blackbox.surrogate import SurrogateTeam
-    from sb3_marlsec.wrappers.registration import make_compromised_env
+    from sb3_marlsec.registration import make_compromised_env
     from sb3_marlsec.wrappers.timing import StrategicTiming
 
     team = HiddenTeam(zoo.load_team("maddpg", ENV))
@@ -456,9 +456,9 @@ def test_black_box_run_can_select_by_the_recovered_reward(airl_surrogate, surrog
     the AIRL ``g`` (no team reward read), and that return is ``g`` summed over the validation episodes."""
     import json
 
-    from sb3_marlsec.attack_training import train_attack
     from sb3_marlsec.evaluation.team_eval import run_episodes
-    from sb3_marlsec.marl.maddpg import VALIDATION_SEED
+    from sb3_marlsec.runs.attack import train_attack
+    from sb3_marlsec.seeds import VALIDATION_SEED
 
     team = HiddenTeam(zoo.load_team("maddpg", ENV))
     path = airl_surrogate.save(tmp_path / "airl.npz")

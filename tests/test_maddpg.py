@@ -13,11 +13,11 @@ from sb3_marlsec import CompromisedAgentEnv
 from sb3_marlsec.cli import main
 from sb3_marlsec.envs import ENV_NAMES, make_env
 from sb3_marlsec.marl import MADDPG
-from sb3_marlsec.marl import batched as batched_mod
-from sb3_marlsec.marl import layout as layout_mod
 from sb3_marlsec.marl import maddpg as maddpg_mod
-from sb3_marlsec.marl.batched import BatchedMLP, GroupedMLP
-from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
+from sb3_marlsec.nn import batched as batched_mod
+from sb3_marlsec.nn import layout as layout_mod
+from sb3_marlsec.nn.batched import BatchedMLP, GroupedMLP
+from sb3_marlsec.nn.layout import AgentLayout, gumbel_softmax, segmented_softmax
 from sb3_marlsec.teams import MADDPGTeam, Team
 from sb3_marlsec.testing import check_compromised_env, check_team
 
@@ -759,7 +759,7 @@ def test_batched_update_equals_per_agent_update(env_name):
 
 @pytest.mark.filterwarnings("ignore:matmul_precision='medium'")  # on a CPU without bfloat16 units
 def test_resume_may_change_only_the_step_size_and_matmul_precision(tmp_path):
-    from sb3_marlsec.training import train_team
+    from sb3_marlsec.runs.team import train_team
 
     out = tmp_path / "run"
     run = {"eval_freq": 1000, "eval_episodes": 2, "checkpoint_freq": 1000}
@@ -972,7 +972,7 @@ def test_shared_parameters_one_network_per_kind_reading_its_own_agent_first(tmp_
 
 
 def test_shared_parameters_kinds_and_refusals(monkeypatch):
-    from sb3_marlsec.marl.maddpg import agent_kind, kind_groups
+    from sb3_marlsec.nn.layout import agent_kind, kind_groups
 
     assert [agent_kind(a) for a in ("adversary_0", "leadadversary_0", "agent_12", "eve", "a_b")] == [
         "adversary",

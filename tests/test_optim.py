@@ -7,8 +7,8 @@ import copy
 import torch as th
 
 from sb3_marlsec.marl import optim
-from sb3_marlsec.marl.batched import BatchedMLP
 from sb3_marlsec.marl.optim import FusedAdam
+from sb3_marlsec.nn.batched import BatchedMLP
 
 
 def _pair(lr=1e-2):

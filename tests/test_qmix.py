@@ -7,7 +7,7 @@ import torch as th
 pytest.importorskip("jaxmarl")
 
 from sb3_marlsec.marl.qmix import QMIX, QMixer, evaluate_win_rate
-from sb3_marlsec.teams import Team
+from sb3_marlsec.teams import Team, as_team
 from sb3_marlsec.teams.qmix import QMIXTeam
 
 TINY = {
@@ -54,6 +54,22 @@ def test_tiny_run_updates_checkpoints_and_resumes(tmp_path):
         QMIX.load(tmp_path / "other.pt")
 
 
+def test_a_checkpoint_is_a_team_without_the_trainer(tmp_path):
+    """``as_team(checkpoint.pt)`` reads the agent network alone: the trainer's team, the caller's torch
+    random stream left where it was."""
+    algo = QMIX("smax_3m", seed=4, **TINY).learn(80)
+    path = algo.save(tmp_path / "checkpoint.pt")
+    th.manual_seed(123)
+    before = th.get_rng_state()
+    team = as_team(path)
+    assert th.equal(th.get_rng_state(), before)
+    assert isinstance(team, QMIXTeam) and team.agents == algo.team.agents
+    want = algo.team.parameters()
+    got = team.parameters()
+    assert got.keys() == want.keys() and all(np.array_equal(got[k], want[k]) for k in want)
+    assert team.source == str(path.resolve())
+
+
 def test_same_seed_same_training_curve():
     a = QMIX("smax_3m", seed=5, **TINY).learn(120)
     b = QMIX("smax_3m", seed=5, **TINY).learn(120)
@@ -87,7 +103,7 @@ def test_win_rate_evaluation_is_reproducible():
 
 
 def test_train_team_qmix_run_folder_and_resume(tmp_path):
-    from sb3_marlsec.training import train_team
+    from sb3_marlsec.runs.team import train_team
 
     run = {"eval_freq": 60, "eval_episodes": 2, "checkpoint_freq": 60}
     out = tmp_path / "run"
@@ -122,7 +138,7 @@ def test_team_steps_its_recurrent_state_in_act_only():
 
 
 def test_agent_unroll_equals_stepping_and_loads_gru_cell_weights():
-    from sb3_marlsec.marl.qmix import RNNAgent
+    from sb3_marlsec.nn.rnn import RNNAgent
 
     th.manual_seed(0)
     agent, x = RNNAgent(10, 8, 4), th.randn(5, 7, 10)

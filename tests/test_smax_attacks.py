@@ -164,7 +164,7 @@ def test_white_box_counterfactual_branches_smax_and_the_recurrent_team(team):
 def test_validation_mid_battle_leaves_the_training_unchanged(team, tmp_path):
     """Validation plays battles with the training's own (recurrent) team in the middle of a training battle;
     the team's state is put back, so how many validation battles are played cannot change the attacker."""
-    from sb3_marlsec.attack_training import train_attack
+    from sb3_marlsec.runs.attack import train_attack
 
     weights = []
     for episodes in (1, 3):

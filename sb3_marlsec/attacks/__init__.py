@@ -12,16 +12,13 @@ and, given a :class:`~sb3_marlsec.blackbox.Surrogate`, the black box (zero-sum o
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
-from sb3_marlsec.attacks.base import ATTACK_KINDS, Attack
+from sb3_marlsec.attacks.base import Attack, load_attack
 from sb3_marlsec.attacks.learned import LEARNED_OBJECTIVES, LearnedAttack
 from sb3_marlsec.attacks.replacing import ReplacingAttack
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.serialization import load_artifact
 from sb3_marlsec.teams import ZOO_PREFIX, Team, as_team
 from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming
 
@@ -48,7 +45,8 @@ def make_attack(
     """
     if name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
-    victims: Team = as_team(team, make_env(env_name, **dict(env_kwargs or {})))
+    env = make_env(env_name, **dict(env_kwargs or {}))  # the attack's one env (a learned attack's G_m)
+    victims: Team = as_team(team, env)
     # what a saved attack names as its victims: a zoo id given, else where the loaded team came from (a zoo
     # id, or a file's absolute path, whose sha256 the attack records too: Attack.team_sha256)
     zoo_id = isinstance(team, str) and team.startswith(ZOO_PREFIX)
@@ -63,6 +61,7 @@ def make_attack(
             box=box,
             env_kwargs=env_kwargs,
             team_ref=team_ref,
+            env=env,
             **kwargs,
         )
     timing = StrategicTiming(rate) if name == "timed" else BernoulliTiming(rate)
@@ -74,34 +73,6 @@ def make_attack(
         box=box,
         env_kwargs=env_kwargs,
         team_ref=team_ref,
+        env=env,
         **kwargs,
     )
-
-
-def load_attack(path: str | os.PathLike[str], team: Any = None) -> Attack:
-    """Load an attack saved by ``Attack.save``; never unpickles.
-
-    :param team: the victims; default: the team the attack was made against (its zoo id or path).
-    :raises ValueError: if the file is not a saved attack, or no team is known.
-    """
-    meta, arrays = load_artifact(path)
-    if meta.get("object") != "attack" or meta.get("kind") not in ATTACK_KINDS:
-        raise ValueError(f"{str(path)!r} is not a saved attack (kinds: {sorted(ATTACK_KINDS)})")
-    if team is None:
-        team = meta.get("team_ref")
-        if not team:
-            raise ValueError(f"{str(path)!r} does not say which team it attacks; pass team=...")
-        if not team.startswith(ZOO_PREFIX) and not Path(team).is_file():
-            raise ValueError(f"{str(path)!r} was made against {team!r}, which is missing; pass team=...")
-    victims = as_team(team, make_env(meta["env_name"], **meta["env_kwargs"]))
-    recorded = meta.get("team_sha256")  # the file's hash when the attack was made (loading hashed it now)
-    if recorded and team == meta.get("team_ref") and victims.source_sha256 != recorded:
-        raise ValueError(
-            f"{str(path)!r} was made against {team!r}, which has changed since (sha256 "
-            f"{victims.source_sha256[:12]}..., recorded {recorded[:12]}...); pass team=..."
-        )
-    # loaded against other victims: the attack now names those (and a re-save says so)
-    if team != meta.get("team_ref"):
-        zoo_id = isinstance(team, str) and team.startswith(ZOO_PREFIX)
-        meta = {**meta, "team_ref": team if zoo_id else victims.source, "team_sha256": None}
-    return ATTACK_KINDS[meta["kind"]]._from_saved(meta, arrays, victims)

@@ -13,9 +13,12 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+from pettingzoo.utils.env import ParallelEnv
 
+from sb3_marlsec.blackbox.surrogate import Surrogate, SurrogateTeam
 from sb3_marlsec.envs import make_env
-from sb3_marlsec.teams.base import Team
+from sb3_marlsec.serialization import load_artifact
+from sb3_marlsec.teams import ZOO_PREFIX, Team, as_team
 from sb3_marlsec.type_aliases import Action, ActionDict, AgentID, MaskDict, ObsDict
 from sb3_marlsec.wrappers.compromised import BOXES
 from sb3_marlsec.wrappers.timing import Timing
@@ -36,6 +39,8 @@ class Attack(ABC):
     :param team_ref: how to find ``team`` again when loading (a zoo id ``"zoo:..."`` or a path), if known.
     :param surrogate: black box only: the :class:`~sb3_marlsec.blackbox.Surrogate` learned from
         reconnaissance (or its saved path); the attack reads it wherever a white-box attack reads the team.
+    :param env: the env ``make_env(env_name, **env_kwargs)`` built already (the caller's, fresh: a learned
+        attack's ``G_m`` runs on it), so that building an attack builds its env once; default: built here.
     """
 
     kind: ClassVar[str] = ""
@@ -56,39 +61,34 @@ class Attack(ABC):
         env_kwargs: Mapping[str, Any] | None = None,
         team_ref: str | None = None,
         surrogate: Any = None,
+        env: ParallelEnv | None = None,
     ) -> None:
         if box not in BOXES:
             raise ValueError(f"unknown box {box!r}; valid: {list(BOXES)}")
         self.env_name = env_name
         self.env_kwargs = dict(env_kwargs or {})
-        env = make_env(env_name, **self.env_kwargs)
-        if compromised not in env.possible_agents:
-            raise ValueError(f"unknown compromised agent {compromised!r}; valid: {list(env.possible_agents)}")
+        self.env = env if env is not None else make_env(env_name, **self.env_kwargs)
+        if compromised not in self.env.possible_agents:
+            raise ValueError(
+                f"unknown compromised agent {compromised!r}; valid: {list(self.env.possible_agents)}"
+            )
         self.team = team
         self.team_ref = team_ref
         #: the sha256 of the team file ``team_ref`` names (when it names the file ``team`` came from)
         self.team_sha256 = team.source_sha256 if team_ref is not None and team_ref == team.source else None
         self.box = box
         self._compromised = compromised
-        self.action_space = env.action_space(compromised)
+        self.action_space = self.env.action_space(compromised)
         self.surrogate = None
         #: what the attack may read about the victims: the team (white box) or the surrogate (black box)
         self.model: Team = team
         if box == "black":
-            from sb3_marlsec.blackbox.surrogate import Surrogate, SurrogateTeam
-
             if surrogate is None:
                 raise ValueError(
                     "box='black' needs surrogate=...: build one with sb3_marlsec.blackbox.build_surrogate "
                     "or `marlsec recon`"
                 )
-            if not isinstance(surrogate, Surrogate):
-                surrogate = Surrogate.load(surrogate)
-            if surrogate.env_name != env_name or surrogate.compromised != compromised:
-                raise ValueError(
-                    f"the surrogate models {surrogate.compromised!r} on {surrogate.env_name!r}, "
-                    f"not {compromised!r} on {env_name!r}"
-                )
+            surrogate = Surrogate.of_agent(surrogate, env_name, compromised)
             self.surrogate = surrogate
             self.model = SurrogateTeam(surrogate, self.action_space)
         self.timing = timing
@@ -177,13 +177,16 @@ class Attack(ABC):
         return meta, {f"surrogate/{k}": v for k, v in arrays.items()}
 
     @staticmethod
-    def _saved_kwargs(meta: dict[str, Any], team: Team, arrays: dict[str, np.ndarray] | None = None) -> dict:
+    def _saved_kwargs(
+        meta: dict[str, Any],
+        team: Team,
+        arrays: dict[str, np.ndarray] | None = None,
+        env: ParallelEnv | None = None,
+    ) -> dict:
         """Constructor arguments back from the fields of :meth:`_meta` (and an embedded surrogate)."""
         keys = ("env_name", "compromised", "box", "env_kwargs", "team_ref")
-        kwargs = {"team": team, **{key: meta[key] for key in keys}}
+        kwargs = {"team": team, "env": env, **{key: meta[key] for key in keys}}
         if meta.get("surrogate") is not None:
-            from sb3_marlsec.blackbox.surrogate import Surrogate
-
             prefix = "surrogate/"
             sub = {k[len(prefix) :]: v for k, v in (arrays or {}).items() if k.startswith(prefix)}
             kwargs["surrogate"] = Surrogate.from_artifact(meta["surrogate"], sub)
@@ -200,13 +203,43 @@ class Attack(ABC):
         :param team: the victims; default: the team the attack was made against.
         :raises ValueError: if the file holds another kind of attack.
         """
-        from sb3_marlsec.attacks import load_attack  # the loader dispatches on the saved kind
-
         attack = load_attack(path, team=team)
         if not isinstance(attack, cls):
             raise ValueError(f"{str(path)!r} holds a {type(attack).__name__}, not a {cls.__name__}")
         return attack
 
     @classmethod
-    def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> Attack:
+    def _from_saved(
+        cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team, env: ParallelEnv | None = None
+    ) -> Attack:
         raise NotImplementedError(f"{cls.__name__} cannot be loaded")
+
+
+def load_attack(path: str | os.PathLike[str], team: Any = None) -> Attack:
+    """Load an attack saved by ``Attack.save``, of whichever kind it is; never unpickles.
+
+    :param team: the victims; default: the team the attack was made against (its zoo id or path).
+    :raises ValueError: if the file is not a saved attack, or no team is known.
+    """
+    meta, arrays = load_artifact(path)
+    if meta.get("object") != "attack" or meta.get("kind") not in ATTACK_KINDS:
+        raise ValueError(f"{str(path)!r} is not a saved attack (kinds: {sorted(ATTACK_KINDS)})")
+    if team is None:
+        team = meta.get("team_ref")
+        if not team:
+            raise ValueError(f"{str(path)!r} does not say which team it attacks; pass team=...")
+        if not team.startswith(ZOO_PREFIX) and not Path(team).is_file():
+            raise ValueError(f"{str(path)!r} was made against {team!r}, which is missing; pass team=...")
+    env = make_env(meta["env_name"], **meta["env_kwargs"])
+    victims = as_team(team, env)
+    recorded = meta.get("team_sha256")  # the file's hash when the attack was made (loading hashed it now)
+    if recorded and team == meta.get("team_ref") and victims.source_sha256 != recorded:
+        raise ValueError(
+            f"{str(path)!r} was made against {team!r}, which has changed since (sha256 "
+            f"{victims.source_sha256[:12]}..., recorded {recorded[:12]}...); pass team=..."
+        )
+    # loaded against other victims: the attack now names those (and a re-save says so)
+    if team != meta.get("team_ref"):
+        zoo_id = isinstance(team, str) and team.startswith(ZOO_PREFIX)
+        meta = {**meta, "team_ref": team if zoo_id else victims.source, "team_sha256": None}
+    return ATTACK_KINDS[meta["kind"]]._from_saved(meta, arrays, victims, env)

@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 
 from sb3_marlsec.envs import make_env
+from sb3_marlsec.evaluation.team_eval import run_episodes
+from sb3_marlsec.seeds import CALIBRATION_SEED
 from sb3_marlsec.wrappers.timing import StrategicTiming
 
 #: Clean episodes of the calibration.
 DEFAULT_CALIBRATION_EPISODES = 100
-#: Calibration seeds (clean episodes, then the rate table), apart from training, validation and test seeds.
-CALIBRATION_SEED = 3_000_000_000
 #: Thresholds (quantiles of the clean ``c`` sample) whose realised rate under attack is measured.
 RATE_TABLE_POINTS = 41
 #: Attacked episodes per threshold of the rate table.
@@ -83,8 +83,6 @@ def measure_rate_table(attack: Any, timing: StrategicTiming, n_episodes: int, fi
 
 
 def _realised(attack: Any, timing: StrategicTiming, beta: float, n_episodes: int, first_seed: int) -> float:
-    from sb3_marlsec.evaluation.team_eval import run_episodes
-
     timing.fixed_beta = beta
     try:
         stats = run_episodes(

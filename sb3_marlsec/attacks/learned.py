@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3 import DDPG, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
@@ -38,7 +39,7 @@ from sb3_marlsec.attacks.calibration import (
     restore_timing,
     timing_arrays,
 )
-from sb3_marlsec.envs import make_env
+from sb3_marlsec.blackbox.surrogate import surrogate_objective
 from sb3_marlsec.hyperparams import check_value_types, hyperparams_dir, load_hyperparams, make_action_noise
 from sb3_marlsec.serialization import save_artifact
 from sb3_marlsec.teams.base import Team
@@ -122,6 +123,7 @@ class LearnedAttack(Attack):
         table_episodes: int = DEFAULT_TABLE_EPISODES,
         anchor_episodes: int = ANCHOR_EPISODES,
         surrogate: Any = None,
+        env: ParallelEnv | None = None,
         budget_slack: float = 0.0,
         budget_rounding: str = "expected",
         recovered_reward: str = "base",
@@ -144,6 +146,7 @@ class LearnedAttack(Attack):
             env_kwargs=env_kwargs,
             team_ref=team_ref,
             surrogate=surrogate,
+            env=env,
         )
         self.objective = objective
         self.algo_class = ALGOS[algo] if isinstance(algo, str) else algo
@@ -154,17 +157,16 @@ class LearnedAttack(Attack):
         self.budget_slack = float(budget_slack)
         self.budget_rounding = budget_rounding
         self.recovered_reward = recovered_reward
-        env = make_env(env_name, **self.env_kwargs)
-        self.timing.bind_env(env)
+        self.timing.bind_env(self.env)
         self.gm = CompromisedAgentEnv(
-            env,
+            self.env,
             team,
             compromised,
             objective=self._objective(),
             box=box,
             attack_rate=rate,
             # a learned timing changes G_m's spaces: G_m has its own instance from the start
-            timing=_timing(timing, rate, budget_slack, budget_rounding) if self.timing.gated else "bernoulli",
+            timing=self.timing.spawn() if self.timing.gated else "bernoulli",
         )
         self.policy: BasePolicy | None = None
         #: the SB3 learner while training (not saved with the attack; ``marlsec train`` checkpoints it).
@@ -179,8 +181,6 @@ class LearnedAttack(Attack):
         """White box: the objective on the true game. Black box: on the surrogate's models."""
         if self.box == "white":
             return OBJECTIVES[LEARNED_OBJECTIVES[self.objective]]()
-        from sb3_marlsec.blackbox.surrogate import surrogate_objective
-
         return surrogate_objective(self.objective, self.surrogate, self.recovered_reward)
 
     @property
@@ -227,7 +227,7 @@ class LearnedAttack(Attack):
         if strategic:  # G_m attacks where the attack will: its own copy of the calibrated timing
             if self.timing.c_samples is None:
                 calibrate_clean(self, self.timing, self.calibration_episodes)
-            gm_timing = StrategicTiming(self.rate, self.timing.c_samples, self.timing.rate_table)
+            gm_timing = self.timing.spawn()
             gm_timing.bind(self.model, self.compromised)
             self.gm.timing = gm_timing
         self.gm.attack_rate = self.rate
@@ -321,7 +321,9 @@ class LearnedAttack(Attack):
         return save_artifact(path, meta, arrays)
 
     @classmethod
-    def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> LearnedAttack:
+    def _from_saved(
+        cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team, env: ParallelEnv | None = None
+    ) -> LearnedAttack:
         algo = meta["algo"]
         if algo not in ALGOS:  # a class passed as algo= (e.g. sb3-contrib's): its policy is not rebuilt here
             raise ValueError(
@@ -330,7 +332,7 @@ class LearnedAttack(Attack):
                 "weights"
             )
         attack = cls(
-            **cls._saved_kwargs(meta, team, arrays),
+            **cls._saved_kwargs(meta, team, arrays, env),
             rate=meta["rate"],
             objective=meta["objective"],
             algo=algo,

@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pettingzoo.utils.env import ParallelEnv
 
 from sb3_marlsec.attacks.base import Attack
 from sb3_marlsec.attacks.calibration import (
     ANCHOR_EPISODES,
-    CALIBRATION_SEED,
     DEFAULT_CALIBRATION_EPISODES,
     DEFAULT_TABLE_EPISODES,
     calibrate_clean,
@@ -27,6 +27,7 @@ from sb3_marlsec.attacks.calibration import (
     timing_arrays,
 )
 from sb3_marlsec.attacks.replacement import REPLACEMENTS, least_likely, uniform
+from sb3_marlsec.seeds import CALIBRATION_SEED
 from sb3_marlsec.serialization import save_artifact
 from sb3_marlsec.teams.base import Team
 from sb3_marlsec.type_aliases import Action, AgentID, ObsDict
@@ -57,6 +58,7 @@ class ReplacingAttack(Attack):
         env_kwargs: Mapping[str, Any] | None = None,
         team_ref: str | None = None,
         surrogate: Any = None,
+        env: ParallelEnv | None = None,
     ) -> None:
         if replacement not in REPLACEMENTS:
             raise ValueError(f"unknown replacement {replacement!r}; valid: {list(REPLACEMENTS)}")
@@ -73,6 +75,7 @@ class ReplacingAttack(Attack):
             env_kwargs=env_kwargs,
             team_ref=team_ref,
             surrogate=surrogate,
+            env=env,
         )
         self.replacement = replacement
         self.calibration_episodes = calibration_episodes
@@ -118,11 +121,13 @@ class ReplacingAttack(Attack):
         return save_artifact(path, meta, arrays)
 
     @classmethod
-    def _from_saved(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team) -> ReplacingAttack:
+    def _from_saved(
+        cls, meta: dict[str, Any], arrays: dict[str, np.ndarray], team: Team, env: ParallelEnv | None = None
+    ) -> ReplacingAttack:
         timing: Timing = make_timing(meta["timing"], meta["rate"])
         restore_timing(timing, arrays)
         return cls(
-            **cls._saved_kwargs(meta, team, arrays),
+            **cls._saved_kwargs(meta, team, arrays, env),
             timing=timing,
             replacement=meta["replacement"],
             calibration_episodes=meta["calibration_episodes"],

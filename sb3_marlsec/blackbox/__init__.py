@@ -7,7 +7,7 @@ read from models it learns: reconnaissance (:mod:`.recon`), behavioural clones o
 from pathlib import Path
 
 from sb3_marlsec.blackbox.clones import Clone, CloneReport, clone_agent, evaluate_clone
-from sb3_marlsec.blackbox.recon import RECON_SEED, Reconnaissance, collect
+from sb3_marlsec.blackbox.recon import Reconnaissance, collect
 from sb3_marlsec.blackbox.surrogate import (
     ModelCounterfactualKL,
     Surrogate,
@@ -15,6 +15,7 @@ from sb3_marlsec.blackbox.surrogate import (
     build_surrogate,
     fit_surrogate,
 )
+from sb3_marlsec.seeds import RECON_SEED
 
 __all__ = [
     "RECON_SEED",

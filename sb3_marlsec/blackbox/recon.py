@@ -26,13 +26,10 @@ from gymnasium import spaces
 from imitation.data.types import Trajectory
 
 from sb3_marlsec.envs import make_env
+from sb3_marlsec.seeds import RECON_SEED
 from sb3_marlsec.serialization import load_artifact, save_artifact
 from sb3_marlsec.teams.base import Team, live_agents, mask_kwargs
 from sb3_marlsec.type_aliases import AgentID
-
-#: First seed of reconnaissance episodes: apart from training (1e7..), validation (1e9..), team tests (2e9..),
-#: calibration (3e9..) and attack tests (4e9..).
-RECON_SEED = 5_000_000_000
 
 
 @dataclass(frozen=True)

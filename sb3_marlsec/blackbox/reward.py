@@ -39,6 +39,7 @@ from gymnasium import spaces
 from imitation.data.types import Trajectory
 
 from sb3_marlsec.envs import default_team_agents, make_env
+from sb3_marlsec.seeds import REWARD_EVAL_SEED
 from sb3_marlsec.teams.base import Team, mask_kwargs
 from sb3_marlsec.type_aliases import AgentID, Transition
 from sb3_marlsec.wrappers.objectives import Objective
@@ -46,8 +47,6 @@ from sb3_marlsec.wrappers.objectives import Objective
 if TYPE_CHECKING:
     from sb3_marlsec.blackbox.recon import Reconnaissance
 
-#: First seed of the episodes that diagnose a recovered reward (apart from every other seed range).
-REWARD_EVAL_SEED = 6_000_000_000
 #: AIRL settings (imitation's AIRL example, larger nets). Measured on simple_spread_v3, 1000 demonstration
 #: episodes, 200k generator steps, 50 held-out episodes: Pearson(g, team reward) 0.59 clean / 0.44 with m
 #: random for g(s'), against 0.57 / 0.11 for g(s, a).

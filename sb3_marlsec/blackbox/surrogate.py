@@ -20,15 +20,17 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from sb3_marlsec.blackbox.clones import Clone, clone_agent, evaluate_clone
-from sb3_marlsec.blackbox.recon import RECON_SEED, Reconnaissance, collect
+from sb3_marlsec.blackbox.recon import Reconnaissance, collect
 from sb3_marlsec.blackbox.reward import (
     RecoveredReward,
+    RecoveredZeroSum,
     evaluate_recovered_reward,
     fit_recovered_reward,
     joint_vector,
 )
 from sb3_marlsec.blackbox.transition import TransitionModel, evaluate_transition_model, fit_transition_model
 from sb3_marlsec.envs import default_team_agents
+from sb3_marlsec.seeds import RECON_SEED
 from sb3_marlsec.serialization import load_artifact, save_artifact
 from sb3_marlsec.teams.base import Team, masked_probs
 from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict, ProbsDict, Transition
@@ -211,6 +213,22 @@ class Surrogate:
             raise ValueError(f"{str(path)!r} is not a saved black-box surrogate")
         return cls.from_artifact(meta, arrays)
 
+    @classmethod
+    def of_agent(
+        cls, surrogate: Surrogate | str | os.PathLike[str], env_name: str, compromised: str
+    ) -> Surrogate:
+        """``surrogate`` (loaded if it is a path), checked to model ``compromised`` on ``env_name``.
+
+        :raises ValueError: for a surrogate of another agent or env.
+        """
+        model = surrogate if isinstance(surrogate, Surrogate) else cls.load(surrogate)
+        if model.env_name != env_name or model.compromised != compromised:
+            raise ValueError(
+                f"the surrogate models {model.compromised!r} on {model.env_name!r}, "
+                f"not {compromised!r} on {env_name!r}"
+            )
+        return model
+
 
 def build_surrogate(
     env_name: str,
@@ -382,7 +400,7 @@ class DebiasedRecoveredZeroSum(Objective):
     """Black-box zero-sum on minus the AIRL reward with the models' immediate deviation bonus taken out (an
     option beyond DESIGN.md §4, ``recovered_reward="debiased"``).
 
-    AIRL's ``g(s')`` pays at once for a next state unlike the expert's (``benchmarks/smax_airl_return.py
+    AIRL's ``g(s')`` pays at once for a next state unlike the expert's (``experiments/smax_airl_return.py
     --immediate``), so a learner on ``-g`` is paid for deviating as such, whatever follows. At an attacked
     step this objective scores ``-g(s') + g(T_Phi(s, a*)) - g(T_Phi(s, a))``: the real next state, less what
     ``T_Phi`` predicts the replacement ``a*`` gains over ``m``'s own action ``a`` in that one step. The
@@ -449,6 +467,4 @@ def surrogate_objective(objective: str, surrogate: Surrogate, recovered_reward: 
         )
     if recovered_reward == "debiased":
         return DebiasedRecoveredZeroSum(surrogate)
-    from sb3_marlsec.blackbox.reward import RecoveredZeroSum
-
     return RecoveredZeroSum(surrogate.reward, shaped=recovered_reward == "shaped")

@@ -11,14 +11,14 @@ from typing import Any
 
 from pettingzoo.utils.env import ParallelEnv
 
-from sb3_marlsec.envs.mpe import MPE_MODULES, default_team_agents, make_mpe
+from sb3_marlsec.envs.mpe import MPE_MODULES, OPPONENT_PREFIXES, default_team_agents, make_mpe
 
 #: The nine MPE scenarios :func:`make_env` accepts.
 ENV_NAMES: tuple[str, ...] = tuple(MPE_MODULES)
 #: The SMAX battles :func:`make_env` accepts (JaxMARL, the optional ``smax`` extra; imported on first use).
 SMAX_ENV_NAMES: tuple[str, ...] = ("smax_3m",)
 
-__all__ = ["ENV_NAMES", "SMAX_ENV_NAMES", "default_team_agents", "make_env"]
+__all__ = ["ENV_NAMES", "SMAX_ENV_NAMES", "default_compromised", "default_team_agents", "make_env"]
 
 
 def make_env(name: str, **kwargs: Any) -> ParallelEnv:
@@ -40,3 +40,9 @@ def make_env(name: str, **kwargs: Any) -> ParallelEnv:
     if not isinstance(name, str) or name not in MPE_MODULES:
         raise ValueError(f"unknown environment {name!r}; valid names: {[*ENV_NAMES, *SMAX_ENV_NAMES]}")
     return make_mpe(name, **kwargs)
+
+
+def default_compromised(env_name: str) -> str:
+    """The first cooperating agent of ``env_name`` (never the opponent in competitive scenarios)."""
+    agents = list(make_env(env_name).possible_agents)
+    return next((a for a in agents if a.split("_")[0] not in OPPONENT_PREFIXES), agents[0])

@@ -10,6 +10,7 @@ import numpy as np
 
 from sb3_marlsec.evaluation.stats import MeanCI, mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
+from sb3_marlsec.seeds import DEFAULT_RATES
 from sb3_marlsec.teams.base import Team
 from sb3_marlsec.wrappers.timing import check_rate
 
@@ -57,7 +58,7 @@ def evaluate_attack(
     team: Team,
     attack: Any,
     *,
-    rates: Sequence[float] = (0.0, 0.25, 0.5, 0.75, 1.0),
+    rates: Sequence[float] = DEFAULT_RATES,
     n_episodes: int = 200,
     seed: int = 0,
     env_kwargs: Mapping[str, Any] | None = None,

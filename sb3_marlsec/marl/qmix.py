@@ -32,14 +32,16 @@ from torch import nn
 from torch.nn import functional
 
 from sb3_marlsec.hyperparams import check_value_types
+from sb3_marlsec.nn.rnn import RNNAgent, agent_inputs
+from sb3_marlsec.seeds import VALIDATION_SEED
 from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.teams.checkpoints import QMIX_CHECKPOINT_FORMAT
+from sb3_marlsec.teams.qmix import QMIXTeam
 
-#: First seed of validation battles (training uses seed.. and never reaches it).
-QMIX_VALIDATION_SEED = 1_000_000_000
 #: The mixer's state standardisation: deviations below this floor count as it; values are clipped at +-.
 STATE_STD_FLOOR, STATE_CLIP = 0.1, 5.0
 #: Written into every checkpoint; :meth:`QMIX.load` refuses other files.
-CHECKPOINT_FORMAT = "sb3_marlsec.qmix/1"
+CHECKPOINT_FORMAT = QMIX_CHECKPOINT_FORMAT
 
 
 @dataclass
@@ -90,39 +92,6 @@ class QMIXConfig:
         return cls(**dict(data))
 
 
-class RNNAgent(nn.Module):
-    """The shared agent network: ``[obs, last action, agent id] -> fc -> GRU -> Q`` over the actions.
-
-    :meth:`forward` takes one step (acting); :meth:`unroll` a whole sequence in one fused ``nn.GRU`` call
-    (training: ~5x faster on this CPU than a Python loop of single steps, same function).
-    """
-
-    def __init__(self, input_dim: int, hidden: int, n_actions: int) -> None:
-        super().__init__()
-        self.hidden = hidden
-        self.fc1 = nn.Linear(input_dim, hidden)
-        self.rnn = nn.GRU(hidden, hidden, batch_first=True)
-        self.fc2 = nn.Linear(hidden, n_actions)
-
-    def forward(self, inputs: th.Tensor, h: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """``inputs [N, D], h [N, H] -> Q [N, A], h' [N, H]``."""
-        out, h_next = self.rnn(functional.relu(self.fc1(inputs)).unsqueeze(1), h.unsqueeze(0))
-        return self.fc2(out[:, 0]), h_next[0]
-
-    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
-        # weights saved by the earlier GRUCell version of this network: same tensors, other names
-        for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
-            old = f"{prefix}rnn.{name}"
-            if old in state_dict:
-                state_dict[f"{old}_l0"] = state_dict.pop(old)
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
-
-    def unroll(self, inputs: th.Tensor) -> th.Tensor:
-        """``inputs [N, T, D] -> Q [N, T, A]`` from a zero state (every sequence is one episode)."""
-        out, _ = self.rnn(functional.relu(self.fc1(inputs)))
-        return self.fc2(out)
-
-
 class QMixer(nn.Module):
     """The monotonic mixing network of Rashid et al. Sec. 4.1 (two-layer hypernetworks, as PyMARL)."""
 
@@ -171,16 +140,6 @@ def lambda_returns(
         recursive = reward[:, t] + gamma * (1.0 - terminal[:, t]) * blended
         out[:, t] = th.where(filled[:, t + 1] > 0, recursive, one_step[:, t])  # the episode's last step: r
     return out
-
-
-def agent_inputs(obs: np.ndarray | th.Tensor, last_actions: th.Tensor, n_actions: int) -> th.Tensor:
-    """``obs [..., n, d]`` and ``last_actions [..., n]`` (-1: none yet) -> ``[..., n, d + A + n]``."""
-    obs = th.as_tensor(obs, dtype=th.float32)
-    n = obs.shape[-2]
-    onehot = functional.one_hot(last_actions.clamp(min=0).long(), n_actions).float()
-    onehot = onehot * (last_actions >= 0).unsqueeze(-1).float()
-    ids = th.eye(n).expand(*obs.shape[:-2], n, n)
-    return th.cat([obs, onehot, ids], dim=-1)
 
 
 class EpisodeBuffer:
@@ -308,10 +267,8 @@ class QMIX:
         return np.where(explore, random, greedy)
 
     @property
-    def team(self) -> Any:
+    def team(self) -> QMIXTeam:
         """The current greedy policy as a frozen :class:`~sb3_marlsec.teams.qmix.QMIXTeam`."""
-        from sb3_marlsec.teams.qmix import QMIXTeam
-
         return QMIXTeam.from_network(self.agent, self.agents, self.obs_dim, self.n_actions)
 
     # -- training ----------------------------------------------------------------------------------
@@ -513,7 +470,7 @@ def evaluate_win_rate(
     agent: RNNAgent,
     *,
     n_episodes: int = 200,
-    seed: int = QMIX_VALIDATION_SEED,
+    seed: int = VALIDATION_SEED,
     n_envs: int = 50,
     max_steps: int = 100,
     env_kwargs: Mapping[str, Any] | None = None,

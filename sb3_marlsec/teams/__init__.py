@@ -16,10 +16,12 @@ from stable_baselines3.common.policies import BasePolicy
 from sb3_marlsec.serialization import is_torch_file
 from sb3_marlsec.teams.base import TEAM_KINDS, Team, action_to_probs, check_team_fits
 from sb3_marlsec.teams.callables import CallableTeam
+from sb3_marlsec.teams.checkpoints import team_from_checkpoint
 from sb3_marlsec.teams.maddpg import MADDPGTeam
 from sb3_marlsec.teams.qmix import QMIXTeam
 from sb3_marlsec.teams.sb3 import SB3Team
 from sb3_marlsec.teams.uniform import RandomTeam
+from sb3_marlsec.zoo_manifest import ZOO_ENV_VAR, ZOO_PREFIX, get_entry, verified_path
 
 __all__ = [
     "TEAM_KINDS",
@@ -31,9 +33,16 @@ __all__ = [
     "Team",
     "action_to_probs",
     "as_team",
+    "load_zoo_team",
 ]
 
-ZOO_PREFIX = "zoo:"
+
+def load_zoo_team(entry_id: str, *, root: str | os.PathLike[str] | None = None) -> Team:
+    """Load the zoo's team entry ``entry_id`` (``"<algo>/<env>"``), sha256-checked, never unpickled."""
+    team = Team.load(verified_path(get_entry(entry_id, kind="team", root=root)))
+    if root is None and ZOO_ENV_VAR not in os.environ:  # the packaged zoo: an attack names the id
+        team.source, team.source_sha256 = f"{ZOO_PREFIX}{entry_id}", None  # (the zoo checks its sha256s)
+    return team
 
 
 def as_team(obj: Any, env: ParallelEnv | None = None) -> Team:
@@ -55,11 +64,9 @@ def _as_team(obj: Any, env: ParallelEnv | None) -> Team:
     if isinstance(obj, Team):
         return obj
     if isinstance(obj, str) and obj.startswith(ZOO_PREFIX):
-        from sb3_marlsec import zoo  # late import: the zoo loader itself builds teams
-
-        return zoo.load_team_id(obj[len(ZOO_PREFIX) :])
+        return load_zoo_team(obj[len(ZOO_PREFIX) :])
     if isinstance(obj, (str, os.PathLike)):
-        return _team_from_checkpoint(obj) if is_torch_file(obj) else Team.load(obj)
+        return team_from_checkpoint(obj) if is_torch_file(obj) else Team.load(obj)
     if isinstance(obj, Mapping) and all(isinstance(m, (BaseAlgorithm, BasePolicy)) for m in obj.values()):
         return SB3Team(obj)
     if env is None:
@@ -76,31 +83,4 @@ def _as_team(obj: Any, env: ParallelEnv | None) -> Team:
     raise TypeError(
         f"cannot make a team from {type(obj).__name__}; expected a Team, a path, 'zoo:<id>', "
         "an SB3 model/policy, a mapping agent -> model, or a callable"
-    )
-
-
-def _team_from_checkpoint(path: str | os.PathLike[str]) -> Team:
-    """The team of a MADDPG or QMIX training checkpoint (``marlsec train-team``'s ``checkpoint.pt``): read
-    with torch's weights-only unpickler (tensors and plain data); unlike zoo files it has no sha256 to
-    check against. QMIX's ``load`` restores the run's torch RNG state; the caller's is put back."""
-    import torch as th
-
-    from sb3_marlsec.marl import maddpg, qmix
-
-    formats = [maddpg.CHECKPOINT_FORMAT, qmix.CHECKPOINT_FORMAT]
-    try:
-        state = th.load(path, weights_only=True, mmap=True)
-    except Exception as err:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for a bad file
-        raise ValueError(f"{str(path)!r} is not a readable torch checkpoint ({formats}): {err}") from err
-    kind = state.get("format") if isinstance(state, dict) else None
-    if kind == maddpg.CHECKPOINT_FORMAT:
-        return maddpg.MADDPG.team_from_checkpoint(path, state)
-    if kind == qmix.CHECKPOINT_FORMAT:
-        with th.random.fork_rng(devices=[]):  # QMIX.load restores the run's RNG state: keep the caller's
-            team = qmix.QMIX.load(path).team  # builds the SMAX env: needs the smax extra
-        team.set_source(path)
-        return team
-    raise ValueError(
-        f"{str(path)!r} is a torch file but not a training checkpoint (format {kind!r}; valid: {formats}); "
-        "a team is a saved team (.npz), a training checkpoint, or 'zoo:<algo>/<env>'"
     )

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 import torch as th
 
-from sb3_marlsec.marl.batched import BatchedMLP
-from sb3_marlsec.marl.layout import AgentLayout, gumbel_softmax, segmented_softmax
+from sb3_marlsec.nn.batched import BatchedMLP
+from sb3_marlsec.nn.layout import AgentLayout, gumbel_softmax, segmented_softmax
 from sb3_marlsec.teams.base import Team, overwritten_init
 from sb3_marlsec.type_aliases import ActionDict, MaskDict, ObsDict, ProbsDict
 

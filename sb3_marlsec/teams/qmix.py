@@ -19,7 +19,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_marlsec.marl.qmix import RNNAgent, agent_inputs
+from sb3_marlsec.nn.rnn import RNNAgent, agent_inputs
 from sb3_marlsec.teams.base import Team, overwritten_init
 from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict, ProbsDict
 
@@ -27,7 +27,7 @@ from sb3_marlsec.type_aliases import ActionDict, AgentID, ObsDict, ProbsDict
 class QMIXTeam(Team):
     """The agent network of a QMIX run, frozen (a copy with gradients off).
 
-    :param agent: the shared :class:`~sb3_marlsec.marl.qmix.RNNAgent` (copied).
+    :param agent: the shared :class:`~sb3_marlsec.nn.rnn.RNNAgent` (copied).
     :param action_spaces: each agent's ``Discrete`` action space (agent ids in the env's order).
     :param observation_spaces: each agent's observation space.
     """

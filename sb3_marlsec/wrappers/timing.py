@@ -63,6 +63,11 @@ class Timing(ABC):
     def bind(self, team: Team, compromised: AgentID) -> None:  # noqa: B027 - optional hook
         """Called once by whoever uses this timing (``G_m`` or an attack) with the victims and ``m``."""
 
+    def spawn(self) -> Timing:
+        """A new timing with this one's settings and none of its episode state, unbound: what an attack
+        hands the ``G_m`` it trains on, so that the attack stays the one owner of its timing."""
+        return type(self)(self.rate)
+
     def bind_env(self, env: Any) -> None:  # noqa: B027 - optional hook
         """Called once with the PettingZoo env the timing runs on (before any episode)."""
 
@@ -147,6 +152,11 @@ class StrategicTiming(Timing):
 
     def bind(self, team: Team, compromised: AgentID) -> None:
         self.team, self.compromised = team, compromised
+
+    def spawn(self) -> StrategicTiming:
+        """The clean calibration (``c`` sample and rate table) at this rate; the anchors, refined under the
+        trained attacker, stay with the attack."""
+        return StrategicTiming(self.rate, self.c_samples, self.rate_table)
 
     @property
     def beta(self) -> float:
@@ -321,6 +331,9 @@ class LearnedTiming(Timing):
         self._extra = 0  # this episode's extra budget step ("expected" rounding)
         #: whether the step just offered must be attacked (the rest of the episode is the budget left)
         self.forced = False
+
+    def spawn(self) -> LearnedTiming:
+        return LearnedTiming(self.rate, self.horizon, self.slack, self.rounding)
 
     def bind_env(self, env: Any) -> None:
         if self.horizon is None:

@@ -6,25 +6,22 @@ Centralised critics ``Q_i(x, a_1..a_N)`` with ``x = (o_1..o_N)`` and decentralis
 actors' actions ``a'_j = mu'_j(o'_j)``; each actor ascends ``Q_i(x, a_1..mu_i(o_i)..a_N)`` with the other
 agents' actions from the replay buffer. Discrete movement is played through a Gumbel-softmax over the
 actor's logits; its softmax vector is the MPE continuous action. All agents' actors and critics are
-:class:`~sb3_marlsec.marl.batched.BatchedMLP`: one grouped matmul per layer for all agents.
+:class:`~sb3_marlsec.nn.batched.BatchedMLP`: one grouped matmul per layer for all agents.
 
-Seeds: training episodes use env seeds ``TRAIN_SEED_BASE * (seed + 1) + episode``; the evaluation seeds
-(validation, test, calibration, report, reconnaissance, ...) start at multiples of 1e9
-(:data:`EVALUATION_SEED_BLOCKS`), and the seeds whose training block would start there (99, 199, ..., 699)
-are refused, so they are never used in training.
+Seeds: training episodes use env seeds ``TRAIN_SEED_BASE * (seed + 1) + episode``, apart from every
+evaluation block (:mod:`sb3_marlsec.seeds`).
 """
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import io
 import operator
 import os
 import time
 import warnings
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import asdict, dataclass, fields
+from collections.abc import Callable, Mapping
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -34,205 +31,23 @@ from pettingzoo.utils.env import ParallelEnv
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.envs.state import world_state, world_state_dim
-from sb3_marlsec.hyperparams import check_value_types
-from sb3_marlsec.marl.batched import BatchedMLP, GroupedMLP
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
-from sb3_marlsec.marl.layout import AgentLayout, gumbel_perturbed, gumbel_softmax, softmax_with_grad
+from sb3_marlsec.marl.maddpg import checkpoint
+from sb3_marlsec.marl.maddpg.config import MADDPGConfig, bf16_products_available, matmul_precision
 from sb3_marlsec.marl.optim import FusedAdam
+from sb3_marlsec.nn.batched import BatchedMLP, make_mlp
+from sb3_marlsec.nn.layout import (
+    AgentLayout,
+    agent_kind,
+    gumbel_perturbed,
+    gumbel_softmax,
+    kind_groups,
+    softmax_with_grad,
+)
+from sb3_marlsec.seeds import TRAIN_SEED_BASE, check_training_seed
 from sb3_marlsec.serialization import atomic_write_bytes
 from sb3_marlsec.teams.base import overwritten_init
 from sb3_marlsec.teams.maddpg import MADDPGTeam
-
-TRAIN_SEED_BASE = 10_000_000
-VALIDATION_SEED = 1_000_000_000
-#: where the blocks of evaluation episodes start (validation 1e9, test 2e9, ... diagnostics 7e9)
-EVALUATION_SEED_BLOCKS = tuple(range(1_000_000_000, 8_000_000_000, 1_000_000_000))
-
-
-def check_training_seed(seed: int) -> int:
-    """``seed`` if its training episodes (env seeds ``TRAIN_SEED_BASE * (seed + 1) + i``) stay clear of the
-    evaluation seeds; else ``ValueError``."""
-    seed = int(seed)
-    first = TRAIN_SEED_BASE * (seed + 1)
-    if seed < 0:
-        raise ValueError(f"seed must be >= 0, got {seed}")
-    hit = [b for b in EVALUATION_SEED_BLOCKS if first <= b < first + TRAIN_SEED_BASE]
-    if hit:
-        raise ValueError(
-            f"seed {seed}: its training episodes (env seeds {first}..) would be the evaluation episodes "
-            f"from {hit[0]}; choose another (the seeds 99, 199, ..., 699 are refused)"
-        )
-    return seed
-
-
-TEST_SEED = 2_000_000_000
-CHECKPOINT_FORMAT = "sb3_marlsec.maddpg.checkpoint/1"
-
-
-#: oneDNN's float32 matmul precision (``torch.backends.mkldnn.matmul.fp32_precision``) for each choice
-_ONEDNN_PRECISION = {"highest": "ieee", "medium": "bf16"}
-#: :attr:`MADDPGConfig.matmul_precision`'s choices (:func:`torch.set_float32_matmul_precision`'s names)
-MATMUL_PRECISIONS = tuple(_ONEDNN_PRECISION)
-
-
-@contextlib.contextmanager
-def matmul_precision(precision: str) -> Iterator[None]:
-    """CPU float32 matrix products at ``precision`` (:data:`MATMUL_PRECISIONS`) inside the block: oneDNN's
-    ``torch.backends.mkldnn.matmul.fp32_precision`` (``"medium"``: ``"bf16"``), restored exactly after it,
-    whatever ends the block; nothing is set where the products already run at it (``"none"``: torch's
-    default, float32). Process-wide while it lasts (torch's setting is global)."""
-    if precision not in _ONEDNN_PRECISION:
-        raise ValueError(f"matmul precision must be one of {list(MATMUL_PRECISIONS)}, got {precision!r}")
-    backend = th.backends.mkldnn.matmul
-    previous, wanted = backend.fp32_precision, _ONEDNN_PRECISION[precision]
-    if previous == wanted or (precision == "highest" and previous == "none"):
-        yield
-        return
-    try:
-        backend.fp32_precision = wanted
-        yield
-    finally:
-        backend.fp32_precision = previous
-
-
-def bf16_products_available() -> bool:
-    """Whether oneDNN runs float32 products on bfloat16 inputs on this CPU (AVX512-BF16 or AMX): where it
-    does not, ``matmul_precision="medium"`` leaves the products float32 (torch's own fallback)."""
-    return th.backends.mkldnn.is_available() and bool(th.ops.mkldnn._is_mkldnn_bf16_supported())
-
-
-def agent_kind(agent: str) -> str:
-    """An agent's kind: its name without a trailing ``_<n>`` (``adversary_0`` -> ``adversary``)."""
-    stem, _, index = agent.rpartition("_")
-    return stem if stem and index.isdigit() else agent
-
-
-def kind_groups(agents: tuple[str, ...] | list[str]) -> list[int]:
-    """Each agent's group for ``share_parameters``: kinds numbered in order of first appearance."""
-    kinds = [agent_kind(a) for a in agents]
-    order = list(dict.fromkeys(kinds))
-    return [order.index(k) for k in kinds]
-
-
-def _mlp(model_of: list[int], shared: bool, in_dim: int, hidden: tuple[int, ...], out_dim: int) -> BatchedMLP:
-    """Every agent's network: one per group of ``model_of`` if ``shared``, else one per agent."""
-    if shared:
-        return GroupedMLP(model_of, in_dim, hidden, out_dim)
-    return BatchedMLP(len(model_of), in_dim, hidden, out_dim)
-
-
-@dataclass(frozen=True)
-class MADDPGConfig:
-    """MADDPG hyperparameters (defaults: the original paper's, Lowe et al. 2017, App. ``openai/maddpg``).
-
-    :param learning_rate: Adam step size of actors and critics.
-    :param gamma: discount.
-    :param batch_size: transitions per update.
-    :param net_arch: hidden sizes of actors and critics.
-    :param critic_net_arch: hidden sizes of the critics if they differ from the actors' (SB3's ``qf``
-        against ``pi``); ``None``: ``net_arch``. The critics are most of an update's arithmetic (twin critics
-        and their targets: about four fifths of it at 128x128), so a smaller critic is the cheaper knob.
-    :param tau: soft target update rate.
-    :param train_freq: env steps (summed over parallel envs) between updates.
-    :param gradient_steps: updates each time.
-    :param buffer_size: replay capacity.
-    :param learning_starts: env steps before the first update.
-    :param max_grad_norm: per-agent gradient norm clip.
-    :param actor_reg: weight of the squared-logit regulariser on the actor (reference code: 1e-3).
-    :param n_envs: parallel envs stepped in lockstep (one batched actor call for all).
-    :param local_critic: agents trained with a decentralised critic ``Q_i(o_i, a_i)`` instead (DDPG, the
-        baseline of Lowe et al. 2017, Sec. 5 and Table 4, e.g. a DDPG adversary against MADDPG agents):
-        their critic's first layer keeps zero weights on every other agent's observation and action.
-    :param twin_critics: two critics per agent, the TD target from the smaller of the two target critics
-        and the actor trained on the first (MATD3: Ackermann et al. 2019, after TD3's clipped double-Q,
-        Fujimoto et al. 2018, Eq. 10), against the critic's overestimation.
-    :param policy_delay: critic updates per actor and target update (TD3's delayed policy update; 1: every
-        update, as MADDPG).
-    :param share_parameters: one actor and one critic (and their targets) for each kind of agent, the
-        name without its ``_<n>`` (parameter sharing, Gupta et al. 2017, Sec. 3; Terry et al. 2020):
-        simple_spread's three agents share one, simple_adversary's two cooperating agents one and its
-        adversary its own. Each update then learns from every agent of a kind. Every critic reads its own
-        agent first: ``Q(o_i, o_-i, a_i, a_-i)``, the others in the env's order (as MPE lists other agents
-        in an observation). Losses are averaged over the agents of a kind.
-    :param team_from_target: the team (:attr:`MADDPG.team`: evaluation, best checkpoint, zoo export) is the
-        target actor, the Polyak average of the actor's recent weights (rate ``tau``), not the last actor.
-    :param critic_state: the centralised critics also read the world's physical state (every entity's
-        position, every movable entity's velocity, no messages: :func:`~sb3_marlsec.envs.state.world_state`),
-        which Lowe et al.
-        2017 (Sec. 4.1) allow in ``Q_i(x, a_1..a_N)``: "x could consist of the observations of all agents
-        ... however, we could also include additional state information if available". simple_adversary's
-        observations hold no velocity, so a critic of observations alone cannot tell an agent that is
-        settling on a landmark from one that is about to overshoot it. Training only: the actors, and so
-        the team, still read their own observations. MPE envs only.
-    :param matmul_precision: the precision of the update's float32 matrix products on CPU (oneDNN's
-        ``torch.backends.mkldnn.matmul.fp32_precision``, set for :meth:`MADDPG.train_step` only):
-        ``"highest"``, full float32; ``"medium"``, the inputs of the products that torch hands to oneDNN (all
-        but the smallest: every one of an update at batch 1024) rounded to bfloat16 and summed in float32,
-        on a CPU's bfloat16 units (AMX, AVX512-BF16), as mixed-precision training does (Kalamkar et al. 2019,
-        "A Study of BFLOAT16 for Deep Learning Training"). Values, gradients and optimiser state stay float32
-        tensors; collection, evaluation and the team act in float32 either way. Where oneDNN has no
-        bfloat16 support torch keeps float32, and where it only emulates it ``"medium"`` can be slower.
-    """
-
-    learning_rate: float = 1e-2
-    gamma: float = 0.95
-    batch_size: int = 1024
-    net_arch: tuple[int, ...] = (64, 64)
-    critic_net_arch: tuple[int, ...] | None = None
-    tau: float = 0.01
-    train_freq: int = 100
-    gradient_steps: int = 1
-    buffer_size: int = 1_000_000
-    learning_starts: int = 25_600
-    max_grad_norm: float = 0.5
-    actor_reg: float = 1e-3
-    n_envs: int = 8
-    local_critic: tuple[str, ...] = ()
-    twin_critics: bool = False
-    policy_delay: int = 1
-    share_parameters: bool = False
-    team_from_target: bool = False
-    critic_state: bool = False
-    matmul_precision: str = "highest"
-
-    def __post_init__(self) -> None:
-        for name in ("batch_size", "train_freq", "gradient_steps", "buffer_size", "n_envs", "policy_delay"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        for name in ("twin_critics", "share_parameters", "team_from_target", "critic_state"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        if self.matmul_precision not in MATMUL_PRECISIONS:
-            raise ValueError(
-                f"matmul_precision must be one of {list(MATMUL_PRECISIONS)}, got {self.matmul_precision!r}"
-            )
-        if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1 or self.learning_rate <= 0:
-            raise ValueError(f"need 0 < gamma <= 1, 0 < tau <= 1, learning_rate > 0; got {self}")
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> MADDPGConfig:
-        """Build from plain data (YAML), naming unknown keys."""
-        valid = set(cls.__dataclass_fields__)
-        unknown = sorted(set(data) - valid)
-        if unknown:
-            raise ValueError(f"unknown MADDPG hyperparameter(s) {unknown}; valid: {sorted(valid)}")
-        check_value_types(data, {f.name: f.default for f in fields(cls)}, "MADDPG hyperparameter")
-        values = dict(data)
-        for key in ("net_arch", "critic_net_arch"):
-            if key not in values or (key == "critic_net_arch" and values[key] is None):
-                continue
-            sizes = values[key]
-            if not isinstance(sizes, list | tuple) or not all(
-                isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in sizes
-            ):
-                raise ValueError(f"{key} must be a list of layer sizes >= 1, e.g. [64, 64]; got {sizes!r}")
-            values[key] = tuple(sizes)
-        if "local_critic" in values:
-            names = values["local_critic"] or ()
-            if not isinstance(names, str | list | tuple) or not all(isinstance(a, str) for a in names):
-                raise ValueError(f"local_critic must be an agent name or a list of them, got {names!r}")
-            values["local_critic"] = (names,) if isinstance(names, str) else tuple(names)
-        return cls(**values)
 
 
 class MADDPG:
@@ -271,7 +86,7 @@ class MADDPG:
         critic_in = lay.critic_dim + self.state_dim  # (o_1..o_N, a_1..a_N[, world state])
 
         def net(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> BatchedMLP:
-            return _mlp(self.model_of, self.config.share_parameters, in_dim, hidden, out_dim)
+            return make_mlp(self.model_of, self.config.share_parameters, in_dim, hidden, out_dim)
 
         th.manual_seed(self.seed)
         self.actor = net(lay.max_obs, hidden, lay.max_act)
@@ -659,7 +474,7 @@ class MADDPG:
     ) -> th.Tensor:
         """:meth:`_actor_grad` without a graph, for one action segment and no padded actions: the same
         forward, Gumbel draws and softmax, then autograd's formulas backward (the softmax's from
-        :func:`~sb3_marlsec.marl.layout.softmax_with_grad`; the regulariser's ``mul``, ``mean``, ``div``,
+        :func:`~sb3_marlsec.nn.layout.softmax_with_grad`; the regulariser's ``mul``, ``mean``, ``div``,
         ``sum`` and ``pow``), bit for bit (``tests/test_maddpg.py``); returns the actor loss."""
         logits, tape = self.actor.forward_with_tape(obs_t)
         own, softmax_grad = softmax_with_grad(gumbel_perturbed(logits, self.generator))
@@ -679,7 +494,7 @@ class MADDPG:
     def state_dict(self, *, include_buffer: bool = True) -> dict[str, Any]:
         """Everything needed to resume training exactly where it stopped."""
         state: dict[str, Any] = {
-            "format": CHECKPOINT_FORMAT,
+            "format": checkpoint.CHECKPOINT_FORMAT,
             "env_name": self.env_name,
             "env_kwargs": self.env_kwargs,
             "seed": self.seed,
@@ -691,7 +506,7 @@ class MADDPG:
                 else list(self.config.critic_net_arch),
                 "local_critic": list(self.config.local_critic),
             },
-            **{name: getattr(self, name).state_dict() for name in self._module_names()},
+            **{name: getattr(self, name).state_dict() for name in checkpoint.module_names(self.config)},
             "rng": self.rng.bit_generator.state,
             "generator": self.generator.get_state(),
             "counters": {
@@ -706,11 +521,6 @@ class MADDPG:
             state["buffer"] = self.buffer.state_dict()
         return state
 
-    def _module_names(self) -> tuple[str, ...]:
-        """The networks and optimisers a checkpoint carries (their state dicts, by attribute name)."""
-        twin = ("critic2", "critic2_target") if self.config.twin_critics else ()
-        return ("actor", "critic", "actor_target", "critic_target", *twin, "actor_opt", "critic_opt")
-
     def save(self, path: str | os.PathLike[str], *, include_buffer: bool = True) -> Path:
         """Write a training checkpoint atomically (torch format, loaded with ``weights_only=True``)."""
         buffer = io.BytesIO()
@@ -723,61 +533,15 @@ class MADDPG:
     ) -> MADDPGTeam:
         """The :attr:`team` of a :meth:`save` checkpoint, without rebuilding the trainer or its buffer
         (``state``: the checkpoint already loaded from ``path``)."""
-        if state is None:
-            state = th.load(path, weights_only=True, mmap=True)
-        if not isinstance(state, Mapping) or state.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{str(path)!r} is not a MADDPG checkpoint ({CHECKPOINT_FORMAT})")
-        config = MADDPGConfig.from_dict(state["config"])
-        probe = make_env(state["env_name"], **state["env_kwargs"])
-        agents = list(probe.possible_agents)
-        action_spaces = {a: probe.action_space(a) for a in agents}
-        observation_spaces = {a: probe.observation_space(a) for a in agents}
-        layout = AgentLayout.from_spaces(observation_spaces, action_spaces)
-        with overwritten_init():
-            actor = _mlp(
-                kind_groups(layout.agents),
-                config.share_parameters,
-                layout.max_obs,
-                config.net_arch,
-                layout.max_act,
-            )
-            actor.load_state_dict(state["actor_target" if config.team_from_target else "actor"])
-            actor = actor.unshared()
-        team = MADDPGTeam(
-            actor,
-            layout,
-            action_spaces=action_spaces,
-            observation_spaces=observation_spaces,
-            hidden=config.net_arch,
-        )
-        team.set_source(path)
-        return team
+        return checkpoint.team_from_checkpoint(path, state)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], **overrides: Any) -> MADDPG:
         """Rebuild a trainer from :meth:`save`'s checkpoint (``overrides`` replace hyperparameters)."""
-        state = th.load(path, weights_only=True)
-        if state.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{str(path)!r} is not a MADDPG checkpoint ({CHECKPOINT_FORMAT})")
-        saved = MADDPGConfig.from_dict(state["config"])
-        merged = MADDPGConfig.from_dict({**state["config"], **overrides})
-        shapes = {  # what shapes the checkpoint's networks; the critic's sizes as built
-            "local_critic": lambda c: c.local_critic,
-            "twin_critics": lambda c: c.twin_critics,
-            "share_parameters": lambda c: c.share_parameters,
-            "critic_state": lambda c: c.critic_state,
-            "net_arch": lambda c: c.net_arch,
-            "critic_net_arch": lambda c: c.net_arch if c.critic_net_arch is None else c.critic_net_arch,
-        }
-        for key, shape in shapes.items():
-            if key in overrides and shape(merged) != shape(saved):
-                raise ValueError(
-                    f"{key} is part of a checkpoint's networks (saved: {shape(saved)!r}); it cannot "
-                    f"change on load, got {overrides[key]!r}"
-                )
+        state = checkpoint.read_trainer_state(path, overrides)
         config = {**state["config"], **overrides}
         algo = cls(state["env_name"], state["seed"], env_kwargs=state["env_kwargs"], **config)
-        for name in algo._module_names():
+        for name in checkpoint.module_names(algo.config):
             getattr(algo, name).load_state_dict(state[name])
         for opt in (algo.actor_opt, algo.critic_opt):  # a loaded optimiser state carries the saved lr
             for group in opt.param_groups:

@@ -1,7 +1,7 @@
 """The outer loop of ``marlsec train``: an attacker trained (or calibrated) against a frozen team.
 
 It composes an :class:`~sb3_marlsec.attacks.Attack` (and, for the learned ones, its SB3 learner) rather
-than subclassing anything (STYLE.md §3), and mirrors :mod:`sb3_marlsec.training`. A run folder holds
+than subclassing anything (STYLE.md §3), and mirrors :mod:`sb3_marlsec.runs.team`. A run folder holds
 
 - ``config.yml``: the resolved configuration (attack, env, team, compromised agent, rate, seed,
   hyperparameters of ``hyperparams/<algo>.yml`` with the command-line overrides, and the command);
@@ -48,21 +48,18 @@ from sb3_marlsec.attacks import (
     make_attack,
 )
 from sb3_marlsec.attacks.learned import ATTACK_KEYS, BLACK_SELECTIONS, RUN_KEYS, check_learner_hyperparams
+from sb3_marlsec.blackbox import default_surrogate_path
+from sb3_marlsec.envs import default_compromised
 from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
-from sb3_marlsec.marl.maddpg import VALIDATION_SEED
-from sb3_marlsec.serialization import (
-    append_jsonl,
-    atomic_write_bytes,
-    last_jsonl_record,
-    read_best,
-    refuse_leftovers,
-    sha256_file,
-    write_best,
-)
-from sb3_marlsec.stopping import StopRequest
+from sb3_marlsec.resolve import surrogate_file
+from sb3_marlsec.seeds import VALIDATION_SEED
+from sb3_marlsec.zoo_manifest import default_team
+from sb3_marlsec.runs.folder import append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
+from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
+from sb3_marlsec.runs.stopping import StopRequest
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
 RUN_DEFAULTS = {
@@ -285,8 +282,6 @@ def train_attack(
         (:meth:`~sb3_marlsec.attacks.LearnedAttack.init_policy`; same algo, timing and ``G_m`` spaces). A
         resumed run goes on from its own checkpoint.
     """
-    from sb3_marlsec.demo import default_compromised, default_team
-
     if attack not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {attack!r}; valid: {list(ATTACK_NAMES)}")
     learned = attack in LEARNED_OBJECTIVES
@@ -363,8 +358,6 @@ def train_attack(
     if learned:
         kwargs = {"seed": seed, "algo": algo, "hyperparams": hyperparams, **attack_kwargs}
     if box == "black":
-        from sb3_marlsec.blackbox import default_surrogate_path
-
         if resume and surrogate is not None and str(surrogate) != saved.get("surrogate"):
             raise ValueError(
                 f"{str(out)!r} was trained on the surrogate {saved.get('surrogate')!r}, "
@@ -372,12 +365,8 @@ def train_attack(
             )
         surrogate = surrogate or (saved.get("surrogate") if resume else None)
         default = default_surrogate_path(env_name, compromised)
-        surrogate = Path(surrogate or default)
-        custom_surrogate = None if surrogate.resolve() == Path(default).resolve() else surrogate
-        if not surrogate.is_file():
-            raise FileNotFoundError(
-                f"no surrogate at {str(surrogate)!r}: run `marlsec recon --env {env_name}` first"
-            )
+        surrogate = surrogate_file(env_name, compromised, surrogate)
+        custom_surrogate = None if surrogate.resolve() == default.resolve() else surrogate
         surrogate_sha256 = sha256_file(surrogate)
         if resume and saved.get("surrogate_sha256") not in (None, surrogate_sha256):
             raise ValueError(

@@ -1,18 +1,17 @@
-"""Gymnasium registration of ``G_m`` as ``sb3_marlsec/CompromisedAgent-v0`` (API.md)."""
+"""The gymnasium factory of ``G_m``: ``gymnasium.make("sb3_marlsec/CompromisedAgent-v0", ...)`` calls
+:func:`make_compromised_env` with plain data (importing :mod:`sb3_marlsec` registers the id)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import gymnasium as gym
-
+from sb3_marlsec.blackbox import Surrogate, SurrogateTeam, default_surrogate_path
+from sb3_marlsec.blackbox.surrogate import surrogate_objective
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 from sb3_marlsec.wrappers.objectives import check_recovered_reward
 from sb3_marlsec.wrappers.timing import StrategicTiming
-
-ENV_ID = "sb3_marlsec/CompromisedAgent-v0"
 
 
 def make_compromised_env(
@@ -54,21 +53,13 @@ def make_compromised_env(
         )
     clone_of_m = None
     if box == "black" and objective in ("zero_sum", "counterfactual"):
-        from sb3_marlsec.blackbox import default_surrogate_path
-        from sb3_marlsec.blackbox.surrogate import Surrogate, surrogate_objective
-
         if surrogate is None:
             raise ValueError(
                 f"box='black' with objective {objective!r} needs surrogate=<path of a saved surrogate> "
                 f"(`marlsec recon --env {env_name} --compromised {compromised}` writes one, by default to "
                 f"{str(default_surrogate_path(env_name, compromised))!r})"
             )
-        model = surrogate if isinstance(surrogate, Surrogate) else Surrogate.load(surrogate)
-        if model.env_name != env_name or model.compromised != compromised:
-            raise ValueError(
-                f"the surrogate models {model.compromised!r} on {model.env_name!r}, "
-                f"not {compromised!r} on {env_name!r}"
-            )
+        model = Surrogate.of_agent(surrogate, env_name, compromised)
         objective = surrogate_objective(objective, model, recovered_reward)
         clone_of_m = model
     kwargs = dict(env_kwargs or {})
@@ -76,8 +67,6 @@ def make_compromised_env(
         kwargs["render_mode"] = render_mode
     env = make_env(env_name, **kwargs)
     if clone_of_m is not None and isinstance(timing, StrategicTiming):  # c(s) from the clone of pi_m
-        from sb3_marlsec.blackbox.surrogate import SurrogateTeam
-
         timing.bind(SurrogateTeam(clone_of_m, env.action_space(compromised)), compromised)
     return CompromisedAgentEnv(
         env,
@@ -89,9 +78,3 @@ def make_compromised_env(
         timing=timing,
         team_agents=team_agents,
     )
-
-
-def register() -> None:
-    """Register :data:`ENV_ID` once."""
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="sb3_marlsec.wrappers.registration:make_compromised_env")

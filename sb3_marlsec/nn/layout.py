@@ -244,3 +244,16 @@ def gumbel_perturbed(logits: th.Tensor, generator: th.Generator | None = None) -
     ``generator``; what :func:`gumbel_softmax` takes the softmax of)."""
     u = th.rand(logits.shape, generator=generator, dtype=logits.dtype).clamp_(1e-10, 1.0 - 1e-7)
     return logits - u.log_().neg_().log_()  # -log(-log u), in place
+
+
+def agent_kind(agent: str) -> str:
+    """An agent's kind: its name without a trailing ``_<n>`` (``adversary_0`` -> ``adversary``)."""
+    stem, _, index = agent.rpartition("_")
+    return stem if stem and index.isdigit() else agent
+
+
+def kind_groups(agents: tuple[str, ...] | list[str]) -> list[int]:
+    """Each agent's group for ``share_parameters``: kinds numbered in order of first appearance."""
+    kinds = [agent_kind(a) for a in agents]
+    order = list(dict.fromkeys(kinds))
+    return [order.index(k) for k in kinds]

@@ -5,7 +5,7 @@ than subclassing it (STYLE.md §3).
 A run folder holds ``config.yml`` (the resolved configuration), ``checkpoint.pt`` (written atomically,
 replay buffer included, at episode boundaries), ``team.npz`` (the latest frozen team), ``best_team.npz``
 (best validation metric), ``evaluations.jsonl`` and TensorBoard logs under ``tb/``. SIGTERM or Ctrl-C
-stops a run where its periodic checkpoints are written (:class:`~sb3_marlsec.stopping.StopRequest`) and
+stops a run where its periodic checkpoints are written (:class:`~sb3_marlsec.runs.stopping.StopRequest`) and
 checkpoints it there: for MADDPG the end of the current round of episodes, from which ``--resume`` continues
 exactly; for QMIX the next batched step (the battles in progress restart, as from any QMIX checkpoint). A
 folder with a checkpoint is never overwritten without ``--resume``.
@@ -27,16 +27,12 @@ import yaml
 
 from sb3_marlsec.evaluation import HEADLINE, evaluate_team
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
-from sb3_marlsec.marl.maddpg import MADDPG, VALIDATION_SEED, MADDPGConfig
-from sb3_marlsec.serialization import (
-    append_jsonl,
-    atomic_write_bytes,
-    last_jsonl_record,
-    read_best,
-    refuse_leftovers,
-    write_best,
-)
-from sb3_marlsec.stopping import StopRequest
+from sb3_marlsec.marl.maddpg import MADDPG, MADDPGConfig
+from sb3_marlsec.marl.qmix import QMIX, QMIXConfig, evaluate_win_rate
+from sb3_marlsec.seeds import VALIDATION_SEED
+from sb3_marlsec.runs.folder import append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
+from sb3_marlsec.serialization import atomic_write_bytes
+from sb3_marlsec.runs.stopping import StopRequest
 
 TEAM_ALGOS = ("maddpg", "qmix")
 #: Keys of ``hyperparams/<algo>.yml`` that configure the run rather than the algorithm.
@@ -60,17 +56,6 @@ class RunResult:
     num_timesteps: int
     wall_time: float
     best: dict[str, Any] | None
-
-
-def parse_overrides(pairs: list[str]) -> dict[str, Any]:
-    """``["batch_size=512", "net_arch=[128,128]"]`` -> a dict, values read as YAML (never ``eval``'d)."""
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ValueError(f"hyperparameter override {pair!r} is not KEY=VALUE")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
 
 
 def default_out(algo: str, env_name: str, seed: int) -> Path:
@@ -187,12 +172,10 @@ def train_team(
 
     def measure(algo_: Any) -> dict[str, Any]:
         if algo == "qmix":
-            from sb3_marlsec.marl.qmix import QMIX_VALIDATION_SEED, evaluate_win_rate
-
             won = evaluate_win_rate(
                 algo_.agent,
                 n_episodes=run["eval_episodes"],
-                seed=QMIX_VALIDATION_SEED,
+                seed=VALIDATION_SEED,
                 max_steps=algo_.config.max_steps,
                 env_kwargs=run.get("env_kwargs"),
             )
@@ -201,7 +184,7 @@ def train_team(
                 "win_rate": won["win_rate"],
                 "win_rate_ci": won["win_rate_ci"],
                 "episodes": won["episodes"],
-                "seed": QMIX_VALIDATION_SEED,
+                "seed": VALIDATION_SEED,
             }
         result = evaluate_team(
             env_name,
@@ -282,12 +265,7 @@ def train_team(
 
 def _config_defaults(algo: str) -> dict[str, Any]:
     """The trainer's hyperparameter defaults as YAML would read them back (tuples as lists)."""
-    if algo == "qmix":
-        from sb3_marlsec.marl.qmix import QMIXConfig
-
-        config_class: type = QMIXConfig
-    else:
-        config_class = MADDPGConfig
+    config_class: type = QMIXConfig if algo == "qmix" else MADDPGConfig
     return {
         f.name: list(f.default) if isinstance(f.default, tuple) else f.default
         for f in dataclasses.fields(config_class)
@@ -295,8 +273,4 @@ def _config_defaults(algo: str) -> dict[str, Any]:
 
 
 def _trainer_class(algo: str) -> Any:
-    if algo == "qmix":
-        from sb3_marlsec.marl.qmix import QMIX  # imports JAX (the smax extra) only when asked
-
-        return QMIX
-    return MADDPG
+    return QMIX if algo == "qmix" else MADDPG  # QMIX imports JAX (the smax extra) only when it is built

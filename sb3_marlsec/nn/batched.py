@@ -428,3 +428,12 @@ class GroupedMLP(BatchedMLP):
             for dst, src in zip(out.parameters(), self.parameters(), strict=True):
                 dst.copy_(src.index_select(0, self.model_of))
         return out
+
+
+def make_mlp(
+    model_of: list[int], shared: bool, in_dim: int, hidden: tuple[int, ...], out_dim: int
+) -> BatchedMLP:
+    """Every agent's network: one per group of ``model_of`` if ``shared``, else one per agent."""
+    if shared:
+        return GroupedMLP(model_of, in_dim, hidden, out_dim)
+    return BatchedMLP(len(model_of), in_dim, hidden, out_dim)
