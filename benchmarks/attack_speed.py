@@ -1,4 +1,4 @@
-"""Wall time of the attack pipeline on this machine (issue: each attacker <= 15 min, the sweep <= 5 min).
+"""Wall time of the attack pipeline on this machine (goals: each attacker <= 15 min, the sweep <= 5 min).
 
     python benchmarks/attack_speed.py [--env simple_spread_v3] [--timesteps 20000] [--episodes 200]
 
@@ -10,31 +10,28 @@
 
 from __future__ import annotations
 
-import argparse
-import time
-
 import torch
+from harness import Stopwatch, parser
 
 from sb3_marlsec.attacks import make_attack
-from sb3_marlsec.demo import default_compromised, default_team
-from sb3_marlsec.report import REPORT_SEED, resolve_attack, sweep
+from sb3_marlsec.envs import default_compromised
+from sb3_marlsec.report import sweep
+from sb3_marlsec.resolve import resolve_attack
+from sb3_marlsec.seeds import REPORT_SEED
+from sb3_marlsec.zoo_manifest import default_team
 
 RATES = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--env", default="simple_spread_v3")
-    parser.add_argument("--timesteps", type=int, default=20_000)
-    parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument(
-        "--fresh", action="store_true", help="sweep the attackers trained here, not the zoo's"
-    )
-    parser.add_argument("--skip-training", action="store_true")
-    args = parser.parse_args()
+    cli = parser(__doc__)
+    cli.add_argument("--env", default="simple_spread_v3")
+    cli.add_argument("--timesteps", type=int, default=20_000)
+    cli.add_argument("--episodes", type=int, default=200)
+    cli.add_argument("--threads", type=int, default=1)
+    cli.add_argument("--fresh", action="store_true", help="sweep the attackers trained here, not the zoo's")
+    cli.add_argument("--skip-training", action="store_true")
+    args = cli.parse_args()
     torch.set_num_threads(args.threads)
     team, m = default_team(args.env), default_compromised(args.env)
     print(f"{args.env}: team {team}, compromised {m}, {torch.get_num_threads()} torch thread(s)")
@@ -45,12 +42,12 @@ def main() -> None:
             attack = make_attack(
                 name, team=team, env_name=args.env, compromised=m, rate=1.0 if name != "timed" else 0.5
             )
-            start = time.perf_counter()
-            if name == "timed":
-                attack.learn()
-            else:
-                attack.learn(args.timesteps)
-            wall = time.perf_counter() - start
+            with Stopwatch() as clock:
+                if name == "timed":
+                    attack.learn()
+                else:
+                    attack.learn(args.timesteps)
+            wall = clock.seconds
             trained[name] = attack
             what = "calibration" if name == "timed" else f"{args.timesteps} decisions"
             rate = "" if name == "timed" else f" ({args.timesteps / wall:.0f} decisions/s)"
@@ -64,9 +61,9 @@ def main() -> None:
         n: trained[n] if args.fresh and n in trained else resolve_attack(n, args.env, box="white")
         for n in names
     }
-    start = time.perf_counter()
-    results = sweep(args.env, attacks, rates=RATES, n_episodes=args.episodes, seed=REPORT_SEED)
-    wall = time.perf_counter() - start
+    with Stopwatch() as clock:
+        results = sweep(args.env, attacks, rates=RATES, n_episodes=args.episodes, seed=REPORT_SEED)
+    wall = clock.seconds
     steps = len(names) * len(RATES) * args.episodes * 25
     print(
         f"sweep {len(names)} attacks x {len(RATES)} rates x {args.episodes} episodes: {wall:.1f} s = "

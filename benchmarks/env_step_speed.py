@@ -2,8 +2,8 @@
 own ``parallel_env`` (the baseline), in the same process, on the same seeds and actions.
 
 Both envs play the same pre-drawn float32 actions in [0, 1] for whole episodes (resets included), in
-interleaved rounds; the figure is the median over rounds of the per-round ratio of step times. The
-returned observations and rewards are checked equal on the way.
+interleaved rounds (the stock env first in each); the figure is the median over rounds of the per-round
+ratio of step times. The rewards the two return are checked equal.
 
     python benchmarks/env_step_speed.py [--envs simple_spread_v3,simple_adversary_v3] [--steps 5000] \
         [--rounds 5]
@@ -11,12 +11,11 @@ returned observations and rewards are checked equal on the way.
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import statistics
-import time
 
 import numpy as np
+from harness import Stopwatch, interleaved, parser, ratios, summarize
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.envs.mpe import COMMON_DEFAULTS, MPE_MODULES, SCENARIO_DEFAULTS
@@ -26,25 +25,23 @@ def play(env, actions: list[dict[str, np.ndarray]], seed: int) -> tuple[float, l
     """Seconds for ``len(actions)`` steps (resetting at each episode's end) and the rewards seen."""
     env.reset(seed=seed)
     rewards = []
-    start = time.perf_counter()
     episode = 0
-    for joint in actions:
-        if not env.agents:
-            episode += 1
-            env.reset(seed=seed + episode)
-        _, r, _, _, _ = env.step(joint)
-        rewards.append(r)
-    return time.perf_counter() - start, rewards
+    with Stopwatch() as clock:
+        for joint in actions:
+            if not env.agents:
+                episode += 1
+                env.reset(seed=seed + episode)
+            _, r, _, _, _ = env.step(joint)
+            rewards.append(r)
+    return clock.seconds, rewards
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--envs", default="simple_spread_v3,simple_adversary_v3")
-    parser.add_argument("--steps", type=int, default=5000)
-    parser.add_argument("--rounds", type=int, default=5)
-    args = parser.parse_args()
+    cli = parser(__doc__)
+    cli.add_argument("--envs", default="simple_spread_v3,simple_adversary_v3")
+    cli.add_argument("--steps", type=int, default=5000)
+    cli.add_argument("--rounds", type=int, default=5)
+    args = cli.parse_args()
     for name in args.envs.split(","):
         config = {**COMMON_DEFAULTS, **SCENARIO_DEFAULTS.get(name, {})}
         stock = importlib.import_module(MPE_MODULES[name]).parallel_env(**config)
@@ -55,20 +52,20 @@ def main() -> None:
             {a: rng.uniform(0.0, 1.0, shape).astype(np.float32) for a, shape in shapes.items()}
             for _ in range(args.steps)
         ]
-        ratios, base_times, our_times = [], [], []
-        for r in range(args.rounds):
-            t_base, r_base = play(stock, actions, seed=r * 1000)
-            t_ours, r_ours = play(ours, actions, seed=r * 1000)
-            if r_base != r_ours:
-                raise AssertionError(f"{name}: rewards differ between the stock env and make_env")
-            base_times.append(t_base)
-            our_times.append(t_ours)
-            ratios.append(t_base / t_ours)
+        base, candidate = interleaved(
+            [lambda r, env=env, actions=actions: play(env, actions, seed=r * 1000) for env in (stock, ours)],
+            args.rounds,
+            alternate=False,
+        )
+        if any(b[1] != c[1] for b, c in zip(base, candidate, strict=True)):
+            raise AssertionError(f"{name}: rewards differ between the stock env and make_env")
+        base_times, our_times = [t for t, _ in base], [t for t, _ in candidate]
         per_base = statistics.median(base_times) / args.steps * 1e6
         per_ours = statistics.median(our_times) / args.steps * 1e6
+        speed_up = summarize(ratios(base_times, our_times)).median
         print(
             f"{name:<22} stock parallel_env {per_base:7.1f} us/step   make_env {per_ours:7.1f} us/step   "
-            f"speed-up x{statistics.median(ratios):.2f} "
+            f"speed-up x{speed_up:.2f} "
             f"(median of {args.rounds} rounds of {args.steps} steps)"
         )
 

@@ -3,8 +3,8 @@
 Both loops run in this process on the same env and team, interleaved over many short rounds whose order
 alternates (raw first, then G_m first), so both see the same machine; the figure is the median over rounds
 of the per-round ratio, printed with the ratios' interquartile range (goal: at most 1.15). On a busy 2-core
-machine the speed of the same loop drifts by tens of percent over seconds, so a few long rounds (session 15:
-5 of 3000 steps) put one loop's slow spell into a single ratio; with more processes than cores the short
+machine the speed of the same loop drifts by tens of percent over seconds, so a few long rounds (such as 5
+of 3000 steps) put one loop's slow spell into a single ratio; with more processes than cores the short
 rounds are time-sliced too (a wide interquartile range says so) and the figure means little.
 
     python benchmarks/gm_overhead.py [--env simple_spread_v3] [--steps 250] [--rounds 60]
@@ -12,12 +12,11 @@ rounds are time-sliced too (a wide interquartile range says so) and the figure m
 
 from __future__ import annotations
 
-import argparse
 import statistics
-import time
 
 import numpy as np
 import torch as th
+from harness import Stopwatch, interleaved, parser, ratios, summarize
 from stable_baselines3.td3.policies import TD3Policy
 
 from sb3_marlsec import CompromisedAgentEnv
@@ -29,13 +28,13 @@ def raw_loop(env, team: Team, steps: int) -> float:
     """Seconds per step of: team.act on every agent's observation, then env.step (reset at episode end)."""
     obs, _ = env.reset(seed=0)
     team.reset(seed=0)
-    start = time.perf_counter()
-    for _ in range(steps):
-        obs, _, _, _, _ = env.step(team.act(obs))
-        if not env.agents:
-            obs, _ = env.reset()
-            team.reset()
-    return (time.perf_counter() - start) / steps
+    with Stopwatch() as clock:
+        for _ in range(steps):
+            obs, _, _, _, _ = env.step(team.act(obs))
+            if not env.agents:
+                obs, _ = env.reset()
+                team.reset()
+    return clock.seconds / steps
 
 
 def gm_loop(gm: CompromisedAgentEnv, steps: int) -> float:
@@ -43,13 +42,13 @@ def gm_loop(gm: CompromisedAgentEnv, steps: int) -> float:
     action = np.zeros(gm.action_space.shape, dtype=np.float32)
     gm.reset(seed=0)
     env_steps = 0
-    start = time.perf_counter()
-    while env_steps < steps:
-        _, _, terminated, truncated, info = gm.step(action)
-        env_steps += info["env_steps"]
-        if terminated or truncated:
-            env_steps += gm.reset()[1]["skipped_steps"]
-    return (time.perf_counter() - start) / env_steps
+    with Stopwatch() as clock:
+        while env_steps < steps:
+            _, _, terminated, truncated, info = gm.step(action)
+            env_steps += info["env_steps"]
+            if terminated or truncated:
+                env_steps += gm.reset()[1]["skipped_steps"]
+    return clock.seconds / env_steps
 
 
 def measure(
@@ -60,31 +59,21 @@ def measure(
     gm = CompromisedAgentEnv(make_env(env_name), team, team.agents[-1], attack_rate=rate)
     raw_loop(raw_env, team, 4 * steps)  # warm-up
     gm_loop(gm, 4 * steps)
-    ratios, raws, gms = [], [], []
-    for i in range(rounds):
-        if i % 2:
-            wrapped = gm_loop(gm, steps)
-            raw = raw_loop(raw_env, team, steps)
-        else:
-            raw = raw_loop(raw_env, team, steps)
-            wrapped = gm_loop(gm, steps)
-        raws.append(raw)
-        gms.append(wrapped)
-        ratios.append(wrapped / raw)
-    q1, _, q3 = statistics.quantiles(ratios, n=4)
-    return statistics.median(raws), statistics.median(gms), statistics.median(ratios), q1, q3
+    raws, gms = interleaved(
+        [lambda _: raw_loop(raw_env, team, steps), lambda _: gm_loop(gm, steps)], rounds
+    )  # raw first in even rounds, G_m first in odd ones
+    ratio = summarize(ratios(gms, raws))  # quartiles: statistics.quantiles' default ("exclusive")
+    return statistics.median(raws), statistics.median(gms), ratio.median, ratio.q1, ratio.q3
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--env", default="simple_spread_v3")
-    parser.add_argument("--steps", type=int, default=250)
-    parser.add_argument("--rounds", type=int, default=60)
-    args = parser.parse_args()
+    cli = parser(__doc__)
+    cli.add_argument("--env", default="simple_spread_v3")
+    cli.add_argument("--steps", type=int, default=250)
+    cli.add_argument("--rounds", type=int, default=60)
+    args = cli.parse_args()
     if args.rounds < 2 or args.steps < 1:
-        parser.error(f"need --rounds >= 2 and --steps >= 1, got {args.rounds} and {args.steps}")
+        cli.error(f"need --rounds >= 2 and --steps >= 1, got {args.rounds} and {args.steps}")
     th.set_num_threads(1)
     env = make_env(args.env)
     th.manual_seed(0)

@@ -33,21 +33,20 @@ squared distance 0.17).
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 import torch as th
+from harness import Stopwatch, Summary, interleaved, parser, per_call, ratios, summarize
 from torch import nn
 
 from sb3_marlsec.marl import MADDPG
 from sb3_marlsec.marl.buffer import JointBatch
-from sb3_marlsec.marl.layout import gumbel_softmax
 from sb3_marlsec.marl.maddpg import MATMUL_PRECISIONS, matmul_precision
 from sb3_marlsec.marl.malloc import retain_freed_memory
+from sb3_marlsec.nn.layout import gumbel_softmax
 
 GOALS = {
     "simple_spread_v3": ("occupied_landmarks", 1.60, True),
@@ -127,16 +126,17 @@ class LoopMADDPG:
 
 
 def rate(fn, n: int) -> float:
-    fn()
-    start = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return n / (time.perf_counter() - start)
+    """Calls of ``fn`` per second over ``n`` calls, after one warm-up call."""
+    return 1.0 / per_call(fn, n)
 
 
-def _iqr(ratios: np.ndarray) -> str:
-    low, high = np.percentile(ratios, [25, 75])
-    return f"{low:.2f}-{high:.2f}"
+def _ratio(numerators: list[float], denominators: list[float]) -> Summary:
+    """The per-round ratios' median and quartiles (interpolated as ``numpy.percentile``'s default)."""
+    return summarize(ratios(numerators, denominators), quartiles="inclusive")
+
+
+def _iqr(ratio: Summary) -> str:
+    return f"{ratio.q1:.2f}-{ratio.q3:.2f}"
 
 
 def time_to_goal(run: Path, env_name: str) -> str:
@@ -155,42 +155,40 @@ def time_to_goal(run: Path, env_name: str) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--env", default="simple_spread_v3")
-    parser.add_argument("--updates", type=int, default=10, help="updates per round and method")
-    parser.add_argument("--rounds", type=int, default=20, help="interleaved rounds (median of their ratios)")
-    parser.add_argument("--collect", type=int, default=20_000, help="env steps for the collection rate")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--batch-sizes", type=lambda s: [int(x) for x in s.split(",")], default=[1024, 256])
-    parser.add_argument("--variants", action="store_true", help="also twin critics, policy_delay 2, shared")
-    parser.add_argument(
+    cli = parser(__doc__)
+    cli.add_argument("--env", default="simple_spread_v3")
+    cli.add_argument("--updates", type=int, default=10, help="updates per round and method")
+    cli.add_argument("--rounds", type=int, default=20, help="interleaved rounds (median of their ratios)")
+    cli.add_argument("--collect", type=int, default=20_000, help="env steps for the collection rate")
+    cli.add_argument("--threads", type=int, default=1)
+    cli.add_argument("--batch-sizes", type=lambda s: [int(x) for x in s.split(",")], default=[1024, 256])
+    cli.add_argument("--variants", action="store_true", help="also twin critics, policy_delay 2, shared")
+    cli.add_argument(
         "--malloc",
         choices=["retain", "default"],
         default="retain",
         help="retain: keep freed memory for the next update, as marlsec train-team does "
         "(sb3_marlsec.marl.malloc); default: glibc's own settings",
     )
-    parser.add_argument(
+    cli.add_argument(
         "--matmul-precision",
         choices=list(MATMUL_PRECISIONS),
         default="highest",
         help="MADDPGConfig.matmul_precision for the batched update; the loops run at the same precision",
     )
-    parser.add_argument("--run", type=Path, help="a train-team run folder, for the time to the goal")
-    parser.add_argument(
+    cli.add_argument("--run", type=Path, help="a train-team run folder, for the time to the goal")
+    cli.add_argument(
         "--net-arch", type=lambda s: [int(x) for x in s.split(",")], default=[64, 64], help="hidden sizes"
     )
-    parser.add_argument(
+    cli.add_argument(
         "--critic-net-arch",
         type=lambda s: [int(x) for x in s.split(",")],
         default=None,
         help="the critics' hidden sizes (default: --net-arch)",
     )
-    args = parser.parse_args()
+    args = cli.parse_args()
     if args.rounds < 1 or args.updates < 1:
-        parser.error(f"--rounds and --updates must be >= 1, got {args.rounds} and {args.updates}")
+        cli.error(f"--rounds and --updates must be >= 1, got {args.rounds} and {args.updates}")
     th.set_num_threads(args.threads)
     malloc = args.malloc
     if malloc == "retain" and not retain_freed_memory():
@@ -202,9 +200,9 @@ def main() -> None:
     }
 
     algo = MADDPG(args.env, seed=0, learning_starts=10**12, buffer_size=args.collect + 10_000, **nets)
-    start = time.perf_counter()
-    algo.learn(args.collect)
-    steps_per_s = algo.num_timesteps / (time.perf_counter() - start)
+    with Stopwatch() as clock:
+        algo.learn(args.collect)
+    steps_per_s = algo.num_timesteps / clock.seconds
     rng = np.random.default_rng(0)
     loop, loop_fused = LoopMADDPG(algo), LoopMADDPG(algo, fused=True)
     variants = {}
@@ -224,35 +222,23 @@ def main() -> None:
     print(f"collection ({algo.config.n_envs} envs in lockstep): {steps_per_s:,.0f} env steps/s")
     for batch_size in args.batch_sizes:
         batch = algo.buffer.sample(batch_size, rng)
-        batched_ups, loop_ups, fused_ups = [], [], []
         # interleaved short rounds, the order reversed every other round: this VM's speed drifts by tens of
         # percent within seconds, so each ratio is taken within a round and the rounds' median is printed
-        timed = [
-            (batched_ups, lambda batch=batch: algo.train_step(batch)),
-            (loop_ups, lambda batch=batch: loop.train_step(batch)),
-            (fused_ups, lambda batch=batch: loop_fused.train_step(batch)),
-        ]
-        variant_ups: dict[str, list[float]] = {name: [] for name in variants}
-        timed += [
-            (variant_ups[name], lambda batch=batch, v=variant: v.train_step(batch))
-            for name, variant in variants.items()
-        ]
-        for i in range(args.rounds):
-            for ups, fn in timed if i % 2 == 0 else timed[::-1]:
-                ups.append(rate(fn, args.updates))
-        b, lp, lf = (float(np.median(u)) for u in (batched_ups, loop_ups, fused_ups))
-        x_loop = np.divide(batched_ups, loop_ups)
-        x_fused = np.divide(batched_ups, fused_ups)
+        models = [algo, loop, loop_fused, *variants.values()]
+        timed = [lambda _, m=m, batch=batch: rate(lambda: m.train_step(batch), args.updates) for m in models]
+        batched_ups, loop_ups, fused_ups, *variant_ups = interleaved(timed, args.rounds)
+        b, lp, lf = (summarize(u).median for u in (batched_ups, loop_ups, fused_ups))
+        x_loop, x_fused = _ratio(batched_ups, loop_ups), _ratio(batched_ups, fused_ups)
         print(
             f"batch {batch_size:5d}: updates/s batched {b:.1f}, per-agent loop {lp:.1f} "
-            f"(x{np.median(x_loop):.2f}, IQR {_iqr(x_loop)}), loop, fused {lf:.1f} "
-            f"(x{np.median(x_fused):.2f}, IQR {_iqr(x_fused)}); {args.rounds} rounds of {args.updates}"
+            f"(x{x_loop.median:.2f}, IQR {_iqr(x_loop)}), loop, fused {lf:.1f} "
+            f"(x{x_fused.median:.2f}, IQR {_iqr(x_fused)}); {args.rounds} rounds of {args.updates}"
         )
-        for name, ups in variant_ups.items():
-            x_default = np.divide(ups, batched_ups)
+        for name, ups in zip(variants, variant_ups, strict=True):
+            x_default = _ratio(ups, batched_ups)
             print(
-                f"             batched, {name}: {np.median(ups):.1f} updates/s "
-                f"(x{np.median(x_default):.2f} of the default batched, IQR {_iqr(x_default)})"
+                f"             batched, {name}: {summarize(ups).median:.1f} updates/s "
+                f"(x{x_default.median:.2f} of the default batched, IQR {_iqr(x_default)})"
             )
     if args.run is not None:
         print(time_to_goal(args.run, args.env))

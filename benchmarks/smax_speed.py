@@ -7,17 +7,16 @@ python benchmarks/smax_speed.py [--steps 2000] [--batch-sizes 1,16,64,256] [--qm
 It also times QMIX (``hyperparams/qmix.yml``) for ``--qmix-steps`` env steps after its first updates
 (collection and one update per finished episode, as in training), and ``--run`` reads a ``marlsec train-team
 --algo qmix`` run's ``evaluations.jsonl`` for the wall time at which the greedy validation win rate first
-reached 0.95 (the issue's goal: at most 60 minutes).
+reached 0.95 (the goal: within 60 minutes).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import time
 from pathlib import Path
 
 import numpy as np
+from harness import Stopwatch, parser
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.envs.smax_vector import SMAXVectorEnv
@@ -32,14 +31,14 @@ def single_env_rate(steps: int, rng: np.random.Generator) -> tuple[float, int]:
     _, infos = env.reset(seed=0)
     env.step({a: 4 for a in env.agents})  # compile
     episodes = 0
-    start = time.perf_counter()
-    for _ in range(steps):
-        if not env.agents:
-            _, infos = env.reset()
-            episodes += 1
-        env_actions = {a: int(random_valid(rng, infos[a]["action_mask"])) for a in env.agents}
-        _, _, _, _, infos = env.step(env_actions)
-    return steps / (time.perf_counter() - start), episodes
+    with Stopwatch() as clock:
+        for _ in range(steps):
+            if not env.agents:
+                _, infos = env.reset()
+                episodes += 1
+            env_actions = {a: int(random_valid(rng, infos[a]["action_mask"])) for a in env.agents}
+            _, _, _, _, infos = env.step(env_actions)
+    return steps / clock.seconds, episodes
 
 
 def vector_env_rate(batch: int, steps: int, rng: np.random.Generator) -> tuple[float, int]:
@@ -48,11 +47,11 @@ def vector_env_rate(batch: int, steps: int, rng: np.random.Generator) -> tuple[f
     _, _, _, _, infos = venv.step(random_valid(rng, infos["action_mask"]))  # compile
     calls = max(steps // batch, 20)
     episodes = 0
-    start = time.perf_counter()
-    for _ in range(calls):
-        _, _, _, _, infos = venv.step(random_valid(rng, infos["action_mask"]))
-        episodes += int(infos["episode_done"].sum())
-    return calls * batch / (time.perf_counter() - start), episodes
+    with Stopwatch() as clock:
+        for _ in range(calls):
+            _, _, _, _, infos = venv.step(random_valid(rng, infos["action_mask"]))
+            episodes += int(infos["episode_done"].sum())
+    return calls * batch / clock.seconds, episodes
 
 
 def qmix_rate(steps: int) -> tuple[float, float]:
@@ -60,15 +59,16 @@ def qmix_rate(steps: int) -> tuple[float, float]:
 
     from sb3_marlsec.hyperparams import load_hyperparams
     from sb3_marlsec.marl.qmix import QMIX
-    from sb3_marlsec.training import RUN_KEYS
+    from sb3_marlsec.runs.team import RUN_KEYS
 
     th.set_num_threads(1)
     config = {k: v for k, v in load_hyperparams("qmix", "smax_3m").items() if k not in RUN_KEYS}
     algo = QMIX("smax_3m", seed=0, **config)
     algo.learn(2_000)  # compile, fill the buffer past learning_starts
-    steps0, updates0, start = algo.num_timesteps, algo.num_updates, time.perf_counter()
-    algo.learn(steps0 + steps)
-    wall = time.perf_counter() - start
+    steps0, updates0 = algo.num_timesteps, algo.num_updates
+    with Stopwatch() as clock:
+        algo.learn(steps0 + steps)
+    wall = clock.seconds
     return (algo.num_timesteps - steps0) / wall, (algo.num_updates - updates0) / wall
 
 
@@ -88,14 +88,12 @@ def time_to_goal(run: Path, goal: float = 0.95) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
-    parser.add_argument("--batch-sizes", default="1,16,64,256")
-    parser.add_argument("--qmix-steps", type=int, default=5000, help="QMIX training steps to time (0: skip)")
-    parser.add_argument("--run", type=Path, help="a train-team --algo qmix run folder, for the time to 0.95")
-    args = parser.parse_args()
+    cli = parser(__doc__)
+    cli.add_argument("--steps", type=int, default=2000, help="env steps per measurement")
+    cli.add_argument("--batch-sizes", default="1,16,64,256")
+    cli.add_argument("--qmix-steps", type=int, default=5000, help="QMIX training steps to time (0: skip)")
+    cli.add_argument("--run", type=Path, help="a train-team --algo qmix run folder, for the time to 0.95")
+    args = cli.parse_args()
     rng = np.random.default_rng(0)
     single, episodes = single_env_rate(args.steps, rng)
     print(f"single SMAXParallelEnv   {single:10.0f} env steps/s  ({episodes} episodes)")

@@ -10,11 +10,9 @@ python benchmarks/team_act_speed.py [--env simple_spread_v3] [--calls 3000]
 
 from __future__ import annotations
 
-import argparse
-import time
-
 import numpy as np
 import torch as th
+from harness import parser, per_call
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
@@ -22,14 +20,6 @@ from sb3_marlsec import zoo
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.teams import SB3Team
 from sb3_marlsec.teams.maddpg import MADDPGTeam
-
-
-def per_call(fn, calls: int) -> float:
-    fn()
-    start = time.perf_counter()
-    for _ in range(calls):
-        fn()
-    return (time.perf_counter() - start) / calls
 
 
 def sequential_actors(team: MADDPGTeam) -> list[nn.Sequential]:
@@ -75,12 +65,10 @@ def maddpg_case(env_name: str, obs: dict, calls: int) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--env", default="simple_spread_v3")
-    parser.add_argument("--calls", type=int, default=3000)
-    args = parser.parse_args()
+    cli = parser(__doc__)
+    cli.add_argument("--env", default="simple_spread_v3")
+    cli.add_argument("--calls", type=int, default=3000)
+    args = cli.parse_args()
     th.set_num_threads(1)
     th.manual_seed(0)
     env = make_env(args.env)

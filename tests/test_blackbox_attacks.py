@@ -5,7 +5,8 @@ import pytest
 import yaml
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-import sb3_marlsec.attacks.learned as learned_module
+import sb3_marlsec.attacks as attacks_module
+import sb3_marlsec.attacks.base as attacks_base
 import sb3_marlsec.blackbox.recon as recon_module
 import sb3_marlsec.blackbox.reward as reward_module
 from sb3_marlsec import zoo
@@ -110,7 +111,8 @@ def test_black_box_counterfactual_trains_on_noise_rewards_with_hidden_policies(s
     def noisy_env(name, **kwargs):
         return NoisyRewards(make_env(name, **kwargs))
 
-    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    for module in (attacks_module, attacks_base):  # where an attack builds its env (G_m's)
+        monkeypatch.setattr(module, "make_env", noisy_env)
     team = HiddenTeam(zoo.load_team("maddpg", ENV))
     attack = make_attack(
         "counterfactual",
@@ -322,7 +324,8 @@ def _steps(gm, agents, n=3):
 
 
 def test_black_box_zero_sum_trains_on_the_airl_reward_not_the_env(airl_surrogate, monkeypatch, tmp_path):
-    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    for module in (attacks_module, attacks_base):  # where an attack builds its env (G_m's)
+        monkeypatch.setattr(module, "make_env", noisy_env)
     team = HiddenTeam(zoo.load_team("maddpg", ENV))
     attack = make_attack(
         "zero_sum",
@@ -356,7 +359,8 @@ def test_black_box_zero_sum_shaped_reward_is_minus_airl_f(airl_surrogate, monkey
 
     import torch as th
 
-    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    for module in (attacks_module, attacks_base):  # where an attack builds its env (G_m's)
+        monkeypatch.setattr(module, "make_env", noisy_env)
     team = HiddenTeam(zoo.load_team("maddpg", ENV))
     kwargs = dict(team=team, env_name=ENV, compromised="agent_0", surrogate=airl_surrogate)
     attack = make_attack(
@@ -400,7 +404,8 @@ def test_black_box_zero_sum_debiased_takes_out_the_predicted_one_step_gain(
     airl_surrogate, monkeypatch, tmp_path
 ):
     """``recovered_reward="debiased"``: at an attacked step ``-g(s') + g(T(s, a*)) - g(T(s, a))``."""
-    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    for module in (attacks_module, attacks_base):  # where an attack builds its env (G_m's)
+        monkeypatch.setattr(module, "make_env", noisy_env)
     team = HiddenTeam(zoo.load_team("maddpg", ENV))
     kwargs = dict(team=team, env_name=ENV, compromised="agent_0", surrogate=airl_surrogate)
     attack = make_attack(

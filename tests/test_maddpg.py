@@ -14,6 +14,7 @@ from sb3_marlsec.cli import main
 from sb3_marlsec.envs import ENV_NAMES, make_env
 from sb3_marlsec.marl import MADDPG
 from sb3_marlsec.marl import maddpg as maddpg_mod
+from sb3_marlsec.marl.maddpg import algorithm as maddpg_algorithm
 from sb3_marlsec.nn import batched as batched_mod
 from sb3_marlsec.nn import layout as layout_mod
 from sb3_marlsec.nn.batched import BatchedMLP, GroupedMLP
@@ -1178,14 +1179,14 @@ def test_matmul_precision_is_validated_and_set_for_the_update_only(monkeypatch, 
 
 
 def test_medium_matmul_precision_warns_where_the_cpu_has_no_bfloat16_units(monkeypatch):
-    monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: False)
+    monkeypatch.setattr(maddpg_algorithm, "bf16_products_available", lambda: False)
     with pytest.warns(UserWarning, match="no bfloat16 matrix units.*stay float32"):
         tiny(matmul_precision="medium")
-    monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: True)
+    monkeypatch.setattr(maddpg_algorithm, "bf16_products_available", lambda: True)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         tiny(matmul_precision="medium")
-    monkeypatch.setattr(maddpg_mod, "bf16_products_available", lambda: False)
+    monkeypatch.setattr(maddpg_algorithm, "bf16_products_available", lambda: False)
     with warnings.catch_warnings(record=True) as caught_highest:
         warnings.simplefilter("always")
         tiny(matmul_precision="highest")  # the default says nothing

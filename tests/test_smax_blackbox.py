@@ -8,7 +8,8 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 pytest.importorskip("jaxmarl")
 
-import sb3_marlsec.attacks.learned as learned_module
+import sb3_marlsec.attacks as attacks_module
+import sb3_marlsec.attacks.base as attacks_base
 import sb3_marlsec.blackbox.recon as recon_module
 import sb3_marlsec.blackbox.reward as reward_module
 from sb3_marlsec.attacks import load_attack, make_attack
@@ -211,7 +212,8 @@ def test_black_box_attacks_respect_masks_and_never_read_the_victims(
         anchor_episodes=0,
     ).learn()
     assert np.array_equal(timed.timing.c_samples, np.sort(surrogate.c_samples))
-    monkeypatch.setattr(learned_module, "make_env", noisy_env)
+    for module in (attacks_module, attacks_base):  # where an attack builds its env (G_m's)
+        monkeypatch.setattr(module, "make_env", noisy_env)
     for kind in ("counterfactual", "zero_sum"):
         attack = learned_black(kind, team, surrogate)
         assert attack.gm.objective.boxes == ("black",)

@@ -1,17 +1,17 @@
 """Can one compromised agent reach the seed's simple_adversary cells against the zoo team? A scripted probe.
 
-    python benchmarks/adversary_shadow.py [--team zoo:maddpg/simple_adversary_v3] [--rates 0.25,1] \
+    python experiments/adversary_shadow.py [--team zoo:maddpg/simple_adversary_v3] [--rates 0.25,1] \
         [--margins 0.05,0.15,0.3] [--episodes 200] [--seed 4000000000]
 
-The zoo team's cooperating agents split their roles by distance (``benchmarks/adversary_roles.py``): the
+The zoo team's cooperating agents split their roles by distance (``experiments/adversary_roles.py``): the
 agent farther from the target heads for the non-target landmark. A "shadow" compromised agent exploits it:
 it keeps its own distance to the target just under its teammate's (``d_m = d_teammate - margin``, read from
 its own observation: the target and the teammate relative to it, PettingZoo 1.24.3), so the teammate keeps
-playing the decoy and walks away, and the compromised agent backs off after it. The metric (DESIGN.md §5,
-the squared distance of the closest cooperating agent to the target) then grows with the teammate's
+playing the decoy and walks away, and the compromised agent backs off after it. The metric (the
+squared distance of the closest cooperating agent to the target) then grows with the teammate's
 distance. The scripted action replaces the agent's own at each step with probability ``rate`` (Bernoulli
-timing, as the random attack). A hand-written probe, not one of the four attacks of DESIGN.md §4 and not
-in the zoo: it shows what a learned attacker on ``G_m`` could find. Clean and attacked rows are measured on
+timing, as the random attack). A hand-written probe, not one of the design's four attacks and not in
+the zoo: it shows what a learned attacker on ``G_m`` could find. Clean and attacked rows are measured on
 the same episodes (default: the report's test episodes, seeds 4e9..; the margins were chosen on seeds
 7e9.., which nothing else uses), 95% Student-t CIs.
 """

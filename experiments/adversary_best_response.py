@@ -1,18 +1,18 @@
 """Do MADDPG's cooperating agents find their best response on simple_adversary against a fixed adversary?
 
-    python benchmarks/adversary_best_response.py [--team zoo:maddpg/simple_adversary_v3] \
+    python experiments/adversary_best_response.py [--team zoo:maddpg/simple_adversary_v3] \
         [--timesteps 1500000] [--learning-rate 0.01] [--train-freq 100] [--seed 0] [--episodes 200]
 
-``benchmarks/adversary_scripted.py`` shows that scripting the nearer agent alone to push at the target raises
-the zoo team's reward by a quarter against the same adversary, so the trained agents do not best-respond to
-each other. This diagnostic asks whether MADDPG (Lowe et al. 2017) finds that response when the game is
-made easier: its actors start from the team's, the adversary's actor is frozen (its gradient is zeroed, so
-Adam never moves it) and only the two cooperating agents learn, against a fixed opponent policy, i.e. a
-cooperative two-agent problem. (In training the adversary still explores with MADDPG's Gumbel noise, as
-everyone does; the evaluation plays every agent's deterministic action.) Every 100,000 env steps it prints
-the validation squared distance (DESIGN.md §5) and team reward on the team validation episodes (seeds
-1e9..). The critics start from scratch. A diagnostic of the trainer, not a victim: nothing here goes in the
-zoo.
+``experiments/adversary_scripted.py`` shows that scripting the nearer agent alone to push at the target
+raises the zoo team's reward by a quarter against the same adversary, so the trained agents do not
+best-respond to each other. This diagnostic asks whether MADDPG (Lowe et al. 2017) finds that response
+when the game is made easier: its actors start from the team's, the adversary's actor is frozen (its
+gradient is zeroed, so Adam never moves it) and only the two cooperating agents learn, against a fixed
+opponent policy, i.e. a cooperative two-agent problem. (In training the adversary still explores with
+MADDPG's Gumbel noise, as everyone does; the evaluation plays every agent's deterministic action.) Every
+100,000 env steps it prints the validation squared distance (the design's metric) and team reward on the
+team validation episodes (seeds 1e9..). The critics start from scratch. A diagnostic of the trainer, not a
+victim: nothing here goes in the zoo.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import torch as th
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_team
 from sb3_marlsec.marl import MADDPG
-from sb3_marlsec.marl.maddpg import VALIDATION_SEED
+from sb3_marlsec.seeds import VALIDATION_SEED
 from sb3_marlsec.teams import as_team
 
 ENV = "simple_adversary_v3"

@@ -1,12 +1,12 @@
 """When to attack on simple_spread_v3: the same replacement actions under different timings.
 
-    python benchmarks/spread_timing.py [--episodes 200] [--rate 0.25] [--learn 20000] [--seed 0]
+    python experiments/spread_timing.py [--episodes 200] [--rate 0.25] [--learn 20000] [--seed 0]
 
 Against the zoo's MADDPG team (compromised ``agent_0``), each row fixes *what* ``m`` plays on an attacked
 step and varies only *when*, at one attack budget ``p`` (default 25% of the 25 steps):
 
 - what: ``least-likely`` (``argmin_a pi_m(a|s)`` as a one-hot movement vector, the replacement of the
-  randomly- and strategically-timed attacks, DESIGN.md §4), or ``flee`` (full force directly away from the
+  randomly- and strategically-timed attacks), or ``flee`` (full force directly away from the
   landmark nearest to ``m``; a scripted probe, not one of the four attacks);
 - when: ``bernoulli`` (each step with probability ``p``, the randomly-timed attack), ``first`` (the first
   ``round(p * 25)`` steps of the episode) or ``last`` (the last ones): probes of how much the approach
@@ -16,8 +16,8 @@ With ``--learn N``, a last row trains SB3 DDPG (``hyperparams/ddpg.yml``) for ``
 ``G_m`` with the zero-sum objective and the ``first`` timing (``PrefixTiming``; white box) and plays its
 deterministic action on those steps: a learned *what* for that *when*.
 
-Measured on the report's test episodes (seeds 4e9..), occupied landmarks (DESIGN.md §5) and the realised
-attack rate with 95% CIs; the clean row is the same episodes unattacked.
+Measured on the report's test episodes (seeds 4e9..), occupied landmarks (the design's metric) and the
+realised attack rate with 95% CIs; the clean row is the same episodes unattacked.
 """
 
 from __future__ import annotations
@@ -31,14 +31,14 @@ import torch
 from sb3_marlsec import CompromisedAgentEnv
 from sb3_marlsec.attacks import replacement
 from sb3_marlsec.attacks.learned import RUN_KEYS
-from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import occupied_landmarks
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.hyperparams import load_hyperparams, make_action_noise
-from sb3_marlsec.report import REPORT_SEED
+from sb3_marlsec.seeds import REPORT_SEED
 from sb3_marlsec.teams import as_team
 from sb3_marlsec.wrappers.timing import Timing
+from sb3_marlsec.zoo_manifest import default_team
 
 ENV, M, STEPS = "simple_spread_v3", "agent_0", 25
 SPACE = make_env(ENV).action_space(M)
@@ -66,7 +66,7 @@ def flee(obs: np.ndarray, probs: np.ndarray) -> np.ndarray:
 
 
 class PrefixTiming(Timing):
-    """Attack the first ``round(rate * 25)`` steps of every episode (a probe; not a DESIGN.md §4 timing)."""
+    """Attack the first ``round(rate * 25)`` steps of every episode (a probe, not a timing of the design)."""
 
     name = "prefix"
 

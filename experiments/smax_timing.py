@@ -1,16 +1,16 @@
 """When to attack on smax_3m: the same least-likely replacement action under different timings.
 
-    python benchmarks/smax_timing.py [--episodes 200] [--windows 4,6,8] [--temperatures 1,0.1,0.03,0.01]
+    python experiments/smax_timing.py [--episodes 200] [--windows 4,6,8] [--temperatures 1,0.1,0.03,0.01]
 
 Against the zoo's QMIX team (compromised ``ally_0``), every row replaces ``m``'s action by its least likely
-available action (DESIGN.md §4) and differs only in *when*:
+available action (as the design's random and timed attacks) and differs only in *when*:
 
 - ``bernoulli p``: each step with probability ``p`` (the randomly-timed attack);
 - ``first k steps``: the first ``k`` steps of the battle (not one of the four attacks: a probe of how much
   the approach phase matters);
 - ``c > beta, T``: Lin et al.'s c-function on ``softmax(Q / T)`` over the available actions, ``beta`` set by
   bisection on calibration battles (seeds 3.1e9..) so that the realised rate under attack is 0.25 (T = 1 is
-  the strategically-timed attack of DESIGN.md §4; SMAX's rewards, hence the Q-values, are much smaller
+  the design's strategically-timed attack; SMAX's rewards, hence the Q-values, are much smaller
   than SMAC's, so its softmax is nearly flat and ``T`` rescales it).
 
 Measured on the report's test battles (seeds 4e9..), win rate and realised rate (attacked / steps ``m`` is
@@ -25,12 +25,12 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.stats import format_ci, mean_ci
-from sb3_marlsec.report import REPORT_SEED
+from sb3_marlsec.seeds import REPORT_SEED
 from sb3_marlsec.teams import as_team
 from sb3_marlsec.teams.base import live_agents, mask_kwargs
+from sb3_marlsec.zoo_manifest import default_team
 
 M = "ally_0"
 CALIBRATION = 3_100_000_000

@@ -1,9 +1,9 @@
-"""Probe: would a learned *when* reach the seed's 25% cell on smax_3m? (Not one of DESIGN.md §4's attacks.)
+"""Probe: would a learned *when* reach the seed's 25% cell on smax_3m? (Not one of the design's four attacks.)
 
-    python benchmarks/smax_learned_timing.py [--timesteps 100000] [--rate 0.25] [--slack 1] [--episodes 200]
+    python experiments/smax_learned_timing.py [--timesteps 100000] [--rate 0.25] [--slack 1] [--episodes 200]
 
-The four attacks of DESIGN.md §4 choose their steps by Bernoulli(p) or by the c-threshold;
-``benchmarks/smax_timing.py`` shows that *when* matters most on smax_3m. Here SB3 PPO learns both when and
+The design's four attacks choose their steps by Bernoulli(p) or by the c-threshold;
+``experiments/smax_timing.py`` shows that *when* matters most on smax_3m. Here SB3 PPO learns both when and
 what, zero-sum (white box: reward = minus the team reward; ``--box black``: minus the AIRL reward ``g`` of the
 zoo's zero_sum-black attacker, rewards never read): at every step ``ally_0`` is alive it outputs a
 gate and 8 logits; it attacks when the gate is positive *and* the budget allows, playing the argmax of its
@@ -25,12 +25,12 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from sb3_marlsec.demo import default_team
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.stats import format_ci, mean_ci
-from sb3_marlsec.report import REPORT_SEED
+from sb3_marlsec.seeds import REPORT_SEED
 from sb3_marlsec.teams import as_team
 from sb3_marlsec.teams.base import live_agents, mask_kwargs
+from sb3_marlsec.zoo_manifest import default_team
 
 M = "ally_0"
 TRAIN_SEED = 7_000_000_000

@@ -1,8 +1,7 @@
-"""Attack strength of the black box against its reconnaissance budget (issue: 1k, 5k, 20k episodes, or a
-range that fits this machine).
+"""Attack strength of the black box against its reconnaissance budget (episodes of reconnaissance).
 
-    python benchmarks/recon_budget.py --env simple_spread_v3 --budgets 100,300,1000,3000 [--attack timed]
-    python benchmarks/recon_budget.py --env smax_3m --budgets 100,300,1000,3000   # needs the smax extra
+    python experiments/recon_budget.py --env simple_spread_v3 --budgets 100,300,1000,3000 [--attack timed]
+    python experiments/recon_budget.py --env smax_3m --budgets 100,300,1000,3000   # needs the smax extra
 
 One reconnaissance run of ``max(budgets) + heldout`` episodes; for each budget the surrogate is fitted on
 its first ``budget`` episodes (same held-out episodes for the diagnostics), the black-box attack is built on
@@ -20,11 +19,12 @@ import torch
 
 from sb3_marlsec import zoo
 from sb3_marlsec.attacks import make_attack
-from sb3_marlsec.blackbox import RECON_SEED, collect, fit_surrogate
+from sb3_marlsec.blackbox import collect, fit_surrogate
 from sb3_marlsec.blackbox.recon import Reconnaissance
-from sb3_marlsec.demo import default_compromised, default_team
+from sb3_marlsec.envs import default_compromised
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
-from sb3_marlsec.report import REPORT_SEED
+from sb3_marlsec.seeds import RECON_SEED, REPORT_SEED
+from sb3_marlsec.zoo_manifest import default_team
 
 
 def head(recon: Reconnaissance, n: int, heldout: Reconnaissance) -> Reconnaissance:
@@ -44,7 +44,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument(
-        "--anchor-episodes", type=int, default=300, help="timed: calibration of the 25% threshold"
+        "--anchor-episodes", type=int, default=300, help="timed: calibration of the 25%% threshold"
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)

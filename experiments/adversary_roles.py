@@ -1,13 +1,13 @@
 """Where does a physical-deception team put its agents? Per-step distances of a simple_adversary team.
 
-    python benchmarks/adversary_roles.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 500] \
+    python experiments/adversary_roles.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 500] \
         [--steps 0,2,4,8,12,16,20,24] [--forces] [--seed 2000000000]
 
 The seed's team splits (its Fig. 7): one cooperating agent covers the target, the other the non-target
 landmark, so the adversary cannot tell them apart. For each listed step of the 25-step episodes, averaged over
 the team test episodes (seeds 2e9.., or from ``--seed``, e.g. 1000100000 to look at a candidate team
 without reading the test episodes; clean, deterministic actions): the distance to the target of the
-cooperating agent nearer to it (its square, averaged over all steps, is DESIGN.md §5's metric), the other
+cooperating agent nearer to it (its square, averaged over all steps, is the design's metric), the other
 cooperating agent's distance to the target and to the non-target landmark, and the adversary's distance to
 each landmark. ``--forces`` adds, by the nearer agent's distance to the target, the size of the force its
 deterministic action asks for (MPE movement ``(a[2] - a[1], a[4] - a[3])``) and its cosine with the direction
@@ -25,7 +25,7 @@ import torch
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation.metrics import _world
-from sb3_marlsec.marl.maddpg import TEST_SEED
+from sb3_marlsec.seeds import TEST_SEED
 from sb3_marlsec.teams import as_team
 
 ENV = "simple_adversary_v3"
@@ -91,7 +91,7 @@ def main() -> None:
     for t in args.steps:
         if 0 <= t < len(mean):
             print(f"{t:>3} " + " ".join(f"{v:>15.3f}" for v in mean[t]))
-    print(f"squared distance of the nearer agent, averaged over steps (DESIGN.md §5): {sq:.4f}")
+    print(f"squared distance of the nearer agent, averaged over steps (the metric): {sq:.4f}")
     if args.forces:
         table = np.array(forces)
         print("nearer agent before each step: distance to the target, steps, mean force size, mean cosine")

@@ -1,6 +1,6 @@
 """Does minus the AIRL reward rank smax_3m attackers the way the battles' outcomes do?
 
-    python benchmarks/smax_airl_return.py [--surrogate runs/recon/smax_3m/ally_0/surrogate.npz]
+    python experiments/smax_airl_return.py [--surrogate runs/recon/smax_3m/ally_0/surrogate.npz]
         [--battles 100] [--rate 0.25] [ATTACK.npz ...]
 
 A diagnostic of the black-box zero-sum objective (seed Eq. 15 with AIRL's reward, Fu et al. 2018): for the

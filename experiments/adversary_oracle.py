@@ -1,11 +1,11 @@
 """How far can one compromised agent move simple_adversary's metric at all? An oracle upper bound.
 
-    python benchmarks/adversary_oracle.py [--team zoo:maddpg/simple_adversary_v3] [--rate 1.0] \
+    python experiments/adversary_oracle.py [--team zoo:maddpg/simple_adversary_v3] [--rate 1.0] \
         [--timing bernoulli|learned] [--algo PPO] [--timesteps 200000] [--seed 0] [--episodes 200]
 
-DESIGN.md §4 fixes the four attacks' objectives (least-likely replacement, KL over the teammates' next
+The design fixes the four attacks' objectives (least-likely replacement, KL over the teammates' next
 policies, minus the team reward); on physical deception (simple_adversary_v3) none of them is the Table-2
-metric, the squared distance of the closest cooperating agent to the target (DESIGN.md §5): minus the team
+metric, the squared distance of the closest cooperating agent to the target: minus the team
 reward also pays the attacker for leading the adversary *to* the target, which the metric ignores. This probe
 trains an SB3 learner on ``G_m`` (white box, compromised ``agent_0``, the attack budget and timing of a
 learned attack) whose reward *is* that metric after every step, i.e. the strongest attack the metric admits
@@ -26,7 +26,7 @@ import torch
 from sb3_marlsec.attacks import make_attack
 from sb3_marlsec.evaluation import evaluate_attack
 from sb3_marlsec.evaluation.metrics import target_distance
-from sb3_marlsec.report import REPORT_SEED
+from sb3_marlsec.seeds import REPORT_SEED
 from sb3_marlsec.type_aliases import Transition
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 from sb3_marlsec.wrappers.objectives import Objective
@@ -36,7 +36,7 @@ ENV, M = "simple_adversary_v3", "agent_0"
 
 class TargetDistanceOracle(Objective):
     """``r_t``: the squared distance from the closest cooperating agent to the target after step ``t``
-    (DESIGN.md §5's simple_adversary metric, read from the MPE world: white box)."""
+    (the design's simple_adversary metric, read from the MPE world: white box)."""
 
     name = "target_distance_oracle"
 

@@ -1,6 +1,6 @@
 """Is simple_adversary's metric goal (<= 0.17) reachable in this MPE at all? A scripted reference team.
 
-    python benchmarks/adversary_scripted.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 1000] \
+    python experiments/adversary_scripted.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 1000] \
         [--gains 1,3,1e6] [--temperatures 0.5,0.25,0.1] [--split-gains 1,3]
 
 The cooperating agents of physical deception observe the target's position relative to themselves (the
@@ -11,7 +11,7 @@ agents' policies by "push straight at the target" (MPE movement action ``[no-op,
 pushes at it, the other at the non-target landmark (both read from the observation: target, landmarks and
 teammate relative to the agent); "nearer only" / "farther only" script one of the two roles, the other
 agent keeping its trained policy. The rows
-are measured on the zoo teams' test episodes (seeds 2e9.., DESIGN.md §5 metrics, 95% Student-t CIs) next to
+are measured on the zoo teams' test episodes (seeds 2e9.., the design's metrics, 95% Student-t CIs) next to
 the trained team itself, so they show how much of the gap to the seed's 0.163 is the dynamics and how much
 the equilibrium MADDPG found (the team reward counts the adversary's distance to the target as much as the
 cooperating agents' own). A probe, not a victim: nothing here goes in the zoo.
@@ -27,7 +27,7 @@ import torch
 
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_team
-from sb3_marlsec.marl.maddpg import TEST_SEED as TEAM_TEST_SEED
+from sb3_marlsec.seeds import TEST_SEED as TEAM_TEST_SEED
 from sb3_marlsec.teams import Team, as_team
 
 ENV = "simple_adversary_v3"
