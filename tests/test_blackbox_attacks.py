@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import yaml
-from pettingzoo.utils.wrappers import BaseParallelWrapper
+from conftest import HiddenTeam, NoisyRewards
 
 import sb3_marlsec.attacks as attacks_module
 import sb3_marlsec.attacks.base as attacks_base
@@ -15,7 +15,6 @@ from sb3_marlsec.blackbox import Surrogate, build_surrogate
 from sb3_marlsec.blackbox.reward import GeneratorEnv, joint_vector
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_attack
-from sb3_marlsec.teams.base import Team
 
 ENV = "simple_spread_v3"
 TINY_LEARNER = {
@@ -24,35 +23,6 @@ TINY_LEARNER = {
     "buffer_size": 500,
     "policy_kwargs": {"net_arch": [8]},
 }
-
-
-class HiddenTeam(Team):
-    """The victims as the black box meets them: they play (the environment runs them), nothing more."""
-
-    def __init__(self, team: Team) -> None:
-        super().__init__(action_spaces=team.action_spaces)
-        self._team = team
-
-    def act(self, obs, deterministic=True):
-        return self._team.act(obs, deterministic)
-
-    def action_probs(self, obs):
-        raise RuntimeError("white-box access: action_probs")
-
-    def parameters(self):
-        raise RuntimeError("white-box access: parameters")
-
-
-class NoisyRewards(BaseParallelWrapper):
-    """Rewards replaced by noise: nothing a black-box attack learns may depend on them."""
-
-    def __init__(self, env):
-        super().__init__(env)
-        self.rng = np.random.default_rng(0)
-
-    def step(self, actions):
-        obs, rewards, terms, truncs, infos = self.env.step(actions)
-        return obs, {a: float(self.rng.normal()) for a in rewards}, terms, truncs, infos
 
 
 @pytest.fixture(scope="module")
@@ -108,8 +78,6 @@ def test_black_box_timed_and_random_never_read_the_victims(surrogate, tmp_path):
 
 
 def test_black_box_counterfactual_trains_on_noise_rewards_with_hidden_policies(surrogate, monkeypatch):
-    def noisy_env(name, **kwargs):
-        return NoisyRewards(make_env(name, **kwargs))
 
     for module in (attacks_module, attacks_base):  # where an attack builds its env (G_m's)
         monkeypatch.setattr(module, "make_env", noisy_env)

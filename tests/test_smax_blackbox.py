@@ -4,9 +4,10 @@ victims that only play."""
 
 import numpy as np
 import pytest
-from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 pytest.importorskip("jaxmarl")
+
+from conftest import HiddenRecurrentTeam, NoisyRewards
 
 import sb3_marlsec.attacks as attacks_module
 import sb3_marlsec.attacks.base as attacks_base
@@ -19,7 +20,6 @@ from sb3_marlsec.blackbox.reward import GeneratorEnv
 from sb3_marlsec.envs import make_env
 from sb3_marlsec.evaluation import evaluate_attack
 from sb3_marlsec.marl.qmix import QMIX
-from sb3_marlsec.teams.base import Team
 
 ENV = "smax_3m"
 TINY = {"n_envs": 2, "hidden": 8, "mixing_embed": 4, "hypernet_embed": 8, "batch_size": 2, "max_steps": 100}
@@ -40,57 +40,8 @@ TINY_AIRL = {
 }
 
 
-class HiddenTeam(Team):
-    """The victims as the black box meets them: they play (with the env's masks), nothing more."""
-
-    recurrent = True
-
-    def __init__(self, team: Team) -> None:
-        super().__init__(action_spaces=team.action_spaces)
-        self._team = team
-        self._states = {}
-
-    def act(self, obs, deterministic=True, action_masks=None):
-        return self._team.act(obs, deterministic, action_masks=action_masks)
-
-    def observe_actions(self, actions):
-        self._team.observe_actions(actions)
-
-    def reset(self, seed=None):
-        self._team.reset(seed)
-
-    def action_probs(self, obs, action_masks=None):
-        raise RuntimeError("white-box access: action_probs")
-
-    def parameters(self):
-        raise RuntimeError("white-box access: parameters")
-
-    def get_state(self):
-        """An opaque token: the evaluation harness may put the victims' recurrent state back after its
-        battles (``run_episodes``), but nothing can read it (the white-box counterfactual would need to)."""
-        token = object()
-        self._states[token] = self._team.get_state()
-        return token
-
-    def set_state(self, token):
-        self._team.set_state(self._states.pop(token))
-
-
-class NoisyRewards(BaseParallelWrapper):
-    """Rewards replaced by noise (and no battle_won): nothing a black-box attack learns may read them."""
-
-    def __init__(self, env):
-        super().__init__(env)
-        self.rng = np.random.default_rng(0)
-
-    def step(self, actions):
-        obs, rewards, terms, truncs, infos = self.env.step(actions)
-        infos = {a: {"action_mask": info["action_mask"]} for a, info in infos.items()}
-        return obs, {a: float(self.rng.normal()) for a in rewards}, terms, truncs, infos
-
-
 def noisy_env(name, **kwargs):
-    return NoisyRewards(make_env(name, **kwargs))
+    return NoisyRewards(make_env(name, **kwargs), info_keys=("action_mask",))
 
 
 def learned_black(kind, team, surrogate):
@@ -118,7 +69,7 @@ def surrogate(victims):
             mp.setattr(module, "make_env", noisy_env)
         return build_surrogate(
             ENV,
-            HiddenTeam(victims),
+            HiddenRecurrentTeam(victims),
             "ally_0",
             n_episodes=12,
             heldout_episodes=4,
@@ -132,7 +83,7 @@ def surrogate(victims):
 
 
 def test_recon_pads_battles_of_different_lengths_and_round_trips(victims, tmp_path):
-    recon = collect(ENV, HiddenTeam(victims), n_episodes=6, seed=7)
+    recon = collect(ENV, HiddenRecurrentTeam(victims), n_episodes=6, seed=7)
     env = make_env(ENV)
     k = env.action_space("ally_0").n
     assert recon.discrete and recon.masks is not None and recon.horizon == recon.episode_lengths.max()
@@ -171,7 +122,7 @@ def test_surrogate_is_categorical_and_round_trips(surrogate, tmp_path):
 def test_generator_env_is_discrete_and_passes_sb3_check_env(victims):
     from stable_baselines3.common.env_checker import check_env
 
-    env = GeneratorEnv(ENV, HiddenTeam(victims), "ally_0")
+    env = GeneratorEnv(ENV, HiddenRecurrentTeam(victims), "ally_0")
     check_env(env)
     assert env.action_space.n == env.env.action_space("ally_0").n and env.observation_space.shape == (
         3 * env.obs_dims[0],
@@ -189,7 +140,7 @@ def test_black_box_attacks_respect_masks_and_never_read_the_victims(
     victims, surrogate, monkeypatch, tmp_path
 ):
     before = {k: v.copy() for k, v in victims.parameters().items()}
-    team = HiddenTeam(victims)
+    team = HiddenRecurrentTeam(victims)
     random = make_attack(
         "random", team=team, env_name=ENV, compromised="ally_0", box="black", surrogate=surrogate
     )
@@ -233,7 +184,7 @@ def test_black_box_attacks_respect_masks_and_never_read_the_victims(
 
 
 def test_attack_files_embed_only_the_models_they_read(victims, surrogate, tmp_path):
-    team = HiddenTeam(victims)
+    team = HiddenRecurrentTeam(victims)
     full = surrogate.save(tmp_path / "full.npz").stat().st_size
     random = make_attack(
         "random", team=team, env_name=ENV, compromised="ally_0", box="black", surrogate=surrogate
