@@ -7,6 +7,7 @@ import pytest
 from gymnasium import spaces
 
 from sb3_marlsec import serialization as ser
+from sb3_marlsec.runs import folder
 from sb3_marlsec.evaluation import mean_ci
 from sb3_marlsec.evaluation.stats import format_ci
 
@@ -106,7 +107,7 @@ def test_one_sample_has_no_ci_in_text_or_json():
 
 
 def test_read_best_recovers_from_a_kill_between_the_best_artefact_and_its_description(tmp_path):
-    read_best, write_best, save_artifact = ser.read_best, ser.write_best, ser.save_artifact
+    read_best, write_best, save_artifact = folder.read_best, folder.write_best, ser.save_artifact
 
     best_json, artefact, log = (
         tmp_path / "best.json",
@@ -124,7 +125,7 @@ def test_read_best_recovers_from_a_kill_between_the_best_artefact_and_its_descri
         handle.write(json.dumps({"timesteps": 200, "m": 3.0}) + "\n" + '{"timesteps": 3')  # and a torn line
     recovered = read_best(best_json, artefact, log, "m")
     assert recovered["timesteps"] == 200 and recovered["value"] == 3.0 and recovered["metric"] == "m"
-    ser.append_jsonl(log, {"timesteps": 300, "m": 2.0})  # not an improvement; the torn line ended first
+    folder.append_jsonl(log, {"timesteps": 300, "m": 2.0})  # not an improvement; the torn line ended first
     assert json.loads(log.read_text().splitlines()[-1])["timesteps"] == 300
     assert read_best(best_json, artefact, log, "m")["timesteps"] == 200  # best.json was rewritten
     best_json.write_text(json.dumps(first))  # a run from before the sha256: taken as it is
