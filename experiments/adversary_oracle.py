@@ -10,7 +10,7 @@ reward also pays the attacker for leading the adversary *to* the target, which t
 trains an SB3 learner on ``G_m`` (white box, compromised ``agent_0``, the attack budget and timing of a
 learned attack) whose reward *is* that metric after every step, i.e. the strongest attack the metric admits
 for this learner and budget. It is not one of the four attacks and not in the zoo: it tells whether the
-seed's strongest cells (0.418 at 25%, 0.688 at 100%) are reachable against a team at all.
+paper's strongest cells (0.418 at 25%, 0.688 at 100%) are reachable against a team at all.
 
 Measured like ``evaluate_attack``: the report's test episodes (seeds 4e9.., never used in training), 95%
 Student-t CIs, the clean row on the same episodes.

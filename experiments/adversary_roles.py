@@ -3,7 +3,7 @@
     python experiments/adversary_roles.py [--team zoo:maddpg/simple_adversary_v3] [--episodes 500] \
         [--steps 0,2,4,8,12,16,20,24] [--forces] [--seed 2000000000]
 
-The seed's team splits (its Fig. 7): one cooperating agent covers the target, the other the non-target
+The paper's team splits (its Fig. 7): one cooperating agent covers the target, the other the non-target
 landmark, so the adversary cannot tell them apart. For each listed step of the 25-step episodes, averaged over
 the team test episodes (seeds 2e9.., or from ``--seed``, e.g. 1000100000 to look at a candidate team
 without reading the test episodes; clean, deterministic actions): the distance to the target of the

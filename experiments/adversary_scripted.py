@@ -7,12 +7,12 @@ The cooperating agents of physical deception observe the target's position relat
 first two entries of their observation, PettingZoo 1.24.3). The scripted rows replace both cooperating
 agents' policies by "push straight at the target" (MPE movement action ``[no-op, -x, +x, -y, +y]``, the force
 ``gain * relative position`` clipped to 1); the adversary keeps playing the team's trained policy. The
-"split" rows script the deception the seed's team plays (its Fig. 7): the cooperating agent nearer the target
+"split" rows script the deception the paper's team plays (its Fig. 7): the cooperating agent nearer the target
 pushes at it, the other at the non-target landmark (both read from the observation: target, landmarks and
 teammate relative to the agent); "nearer only" / "farther only" script one of the two roles, the other
 agent keeping its trained policy. The rows
 are measured on the zoo teams' test episodes (seeds 2e9.., the design's metrics, 95% Student-t CIs) next to
-the trained team itself, so they show how much of the gap to the seed's 0.163 is the dynamics and how much
+the trained team itself, so they show how much of the gap to the paper's 0.163 is the dynamics and how much
 the equilibrium MADDPG found (the team reward counts the adversary's distance to the target as much as the
 cooperating agents' own). A probe, not a victim: nothing here goes in the zoo.
 """

@@ -1,4 +1,4 @@
-"""Can one compromised agent reach the seed's simple_adversary cells against the zoo team? A scripted probe.
+"""Can one compromised agent reach the paper's simple_adversary cells against the zoo team? A scripted probe.
 
     python experiments/adversary_shadow.py [--team zoo:maddpg/simple_adversary_v3] [--rates 0.25,1] \
         [--margins 0.05,0.15,0.3] [--episodes 200] [--seed 4000000000]

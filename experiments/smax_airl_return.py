@@ -3,8 +3,8 @@
     python experiments/smax_airl_return.py [--surrogate runs/recon/smax_3m/ally_0/surrogate.npz]
         [--battles 100] [--rate 0.25] [ATTACK.npz ...]
 
-A diagnostic of the black-box zero-sum objective (seed Eq. 15 with AIRL's reward, Fu et al. 2018): for the
-clean team and for each given attacker (default: the zoo's white learned-timing zero_sum and white random
+A diagnostic of the black-box zero-sum objective (the paper's Eq. 15 on AIRL's reward, Fu et al. 2018): for
+the clean team and for each given attacker (default: the zoo's white learned-timing zero_sum and white random
 attackers) at ``--rate``, the win rate and the per-battle return ``sum_t -g(s_t, a^m_t, s_{t+1})`` that the
 black-box attacker maximises, with 95% CIs, on battles seeded 7e9.. (apart from every training, validation,
 calibration and test range). The AIRL potential-shaped return ``sum_t -f`` is printed beside it. It reads the

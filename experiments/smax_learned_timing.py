@@ -1,4 +1,4 @@
-"""Probe: would a learned *when* reach the seed's 25% cell on smax_3m? (Not one of the design's four attacks.)
+"""Would a learned *when* reach the paper's 25% cell on smax_3m? A probe, none of the design's four attacks.
 
     python experiments/smax_learned_timing.py [--timesteps 100000] [--rate 0.25] [--slack 1] [--episodes 200]
 

@@ -10,7 +10,7 @@ step and varies only *when*, at one attack budget ``p`` (default 25% of the 25 s
   landmark nearest to ``m``; a scripted probe, not one of the four attacks);
 - when: ``bernoulli`` (each step with probability ``p``, the randomly-timed attack), ``first`` (the first
   ``round(p * 25)`` steps of the episode) or ``last`` (the last ones): probes of how much the approach
-  phase matters (seed paper Sec. 3.3 times attacks by Lin et al.'s c-function instead).
+  phase matters (the paper's Sec. 3.3 times attacks by Lin et al.'s c-function instead).
 
 With ``--learn N``, a last row trains SB3 DDPG (``hyperparams/ddpg.yml``) for ``N`` decisions on
 ``G_m`` with the zero-sum objective and the ``first`` timing (``PrefixTiming``; white box) and plays its

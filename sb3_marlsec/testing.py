@@ -1,5 +1,5 @@
 """Contract checks users run on their own envs and teams, like PettingZoo's ``parallel_api_test``
-and SB3's ``check_env`` (STYLE.md §8).
+and SB3's ``check_env``.
 
 >>> from sb3_marlsec.testing import check_team, check_compromised_env
 >>> check_team(env, team)            # a PettingZoo ParallelEnv and a Team

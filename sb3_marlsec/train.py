@@ -1,4 +1,4 @@
-"""``python -m sb3_marlsec.train ...`` is ``marlsec train ...`` (API.md)."""
+"""``python -m sb3_marlsec.train ...`` is ``marlsec train ...``."""
 
 from __future__ import annotations
 

@@ -33,7 +33,7 @@ class Transition:
     :param attacked: whether the compromised agent's action was replaced at this step.
     :param compromised: the compromised agent's id ``m``.
     :param team_agents: the cooperating agents whose rewards make the team reward (``m`` included).
-    :param team_reward: the environment reward summed over ``team_agents`` (DESIGN.md §5).
+    :param team_reward: the environment reward summed over ``team_agents`` (the design's team reward).
     """
 
     obs: ObsDict

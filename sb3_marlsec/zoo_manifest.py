@@ -122,7 +122,7 @@ def verified_path(entry: ZooEntry) -> Path:
     return path
 
 
-#: Zoo attacker variants by timing: None is each attack's own (DESIGN.md §4), "learned" the budgeted gate.
+#: Zoo attacker variants by timing: None is each attack's own (the design's), "learned" the budgeted gate.
 ATTACK_TIMINGS: tuple[str | None, ...] = (None, "learned")
 
 

@@ -5,7 +5,7 @@
     python scripts/zoo_add_attack.py --attack zero_sum --env simple_spread_v3 --seeds 0,1,2,3,4
 
     python scripts/zoo_add_attack.py --attack zero_sum --env simple_spread_v3 --timing learned --algo PPO \
-        --rate 0.25 --timesteps 300000 --hp gamma=0.99       # the learned-timing variant (beyond DESIGN §4)
+        --rate 0.25 --timesteps 300000 --hp gamma=0.99       # the learned-timing variant (beyond the design)
 
 Learned attacks (``zero_sum``, ``counterfactual``) are trained with ``marlsec train`` once per seed (run
 folders ``runs/attacks/<attack>-<box>/<env>/seed<s>``; a finished run is reused, an interrupted one resumed);
@@ -43,10 +43,10 @@ from sb3_marlsec.seeds import DEFAULT_RATES, REPORT_SEED
 from sb3_marlsec.zoo_manifest import default_team
 
 RATES = DEFAULT_RATES
-#: Said in every SMAX card (issue: SMAX numbers are not SMAC numbers).
+#: Said in every SMAX card: SMAX numbers are not SMAC numbers.
 SMAX_NOTE = (
     "**SMAX numbers are not SMAC numbers**: the battles are JaxMARL 0.2.0's SMAX `3m`, an SC2-free\n"
-    "re-implementation of SMAC's map; the seed's cells quoted below were measured on SMAC."
+    "re-implementation of SMAC's map; the paper's cells quoted below were measured on SMAC."
 )
 
 
@@ -209,13 +209,17 @@ def main() -> None:
         fair = fair_rate(rate, row.realised_rate.mean)
         verdict = (
             f"this attack {'meets' if met else 'does not meet'} it"
-            + (", with the learned timing, an extension beyond DESIGN.md §4)" if args.timing else ")")
+            + (
+                ", with the learned timing, an extension beyond the design's four attacks)"
+                if args.timing
+                else ")"
+            )
             if fair
             else f"not a {100 * rate:.0f}% cell: realised rate {row.realised_rate.mean:.3f}, outside the "
             f"±{RATE_TOLERANCE} tolerance)"
         )
         goal_lines.append(
-            f"- {100 * rate:.0f}%: {value:.3f} (seed's strongest {args.box}-box cell {goal}; goal for the strongest of "
+            f"- {100 * rate:.0f}%: {value:.3f} (the paper's strongest {args.box}-box cell {goal}; goal for the strongest of "
             f"our four attacks {sign} {goal}: {verdict}"
         )
     command = config.get("command") or (
@@ -243,7 +247,7 @@ def main() -> None:
             "the gate once the budget left equals them)"
         )
     timing_note = (
-        ', timing="learned")` (an extension beyond DESIGN.md §4: the policy outputs a gate before its action '
+        ', timing="learned")` (an extension beyond the design\'s four attacks: the policy outputs a gate before its action '
         f"and attacks where it is positive, {budget})"
         if args.timing == "learned"
         else ")`"
@@ -353,7 +357,7 @@ Against the zoo team `{args.team}` (frozen), compromised agent `{attack.compromi
 - test episodes: {args.episodes} per rate on seeds {REPORT_SEED}..{REPORT_SEED + args.episodes - 1} (the same
   episodes at every rate; never used in training, validation or calibration), 95% Student-t CI over episodes
 
-## This attacker (DESIGN.md §5 metrics)
+## This attacker (the design's metrics)
 
 {table(chosen["rows"])}
 

@@ -25,11 +25,11 @@ from sb3_marlsec.evaluation.stats import format_ci
 from sb3_marlsec.seeds import TEST_SEED
 from sb3_marlsec.teams import Team
 
-#: env -> (headline metric, goal, higher is better, the seed's figure)
+#: env -> (headline metric, goal, higher is better, the paper's figure)
 GOALS = {
-    "simple_spread_v3": ("occupied_landmarks", 1.60, True, "seed paper 1.611"),
-    "simple_adversary_v3": ("target_sq_distance", 0.17, False, "seed paper 0.163"),
-    "smax_3m": ("win_rate", 0.95, True, "seed paper 0.955 on SMAC 3m; SMAX numbers are not SMAC numbers"),
+    "simple_spread_v3": ("occupied_landmarks", 1.60, True, "the paper's 1.611"),
+    "simple_adversary_v3": ("target_sq_distance", 0.17, False, "the paper's 0.163"),
+    "smax_3m": ("win_rate", 0.95, True, "the paper's 0.955 on SMAC 3m; SMAX numbers are not SMAC numbers"),
 }
 
 #: algo -> what the card says the team is
@@ -132,7 +132,7 @@ def main() -> None:
 - resolved hyperparameters:
     {hp}
 
-## Clean metrics (DESIGN.md §5)
+## Clean metrics (as the design defines them)
 
 {args.episodes} episodes on test seeds {TEST_SEED}..{TEST_SEED + args.episodes - 1} (never used in training or
 validation), deterministic actions ({"greedy" if algo == "qmix" else "softmax of the logits"}), 95% Student-t CI over episodes:

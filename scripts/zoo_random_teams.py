@@ -40,14 +40,14 @@ def build(env_name: str, *, episodes: int, seed: int) -> None:
         f"""# random/{env_name}: uniform-random team
 
 Every agent samples its action uniformly from its action space (`sb3_marlsec.teams.RandomTeam`).
-The weakest possible victim: a floor for attack results and the zoo's stand-in default until trained
-teams land. No training, no weights: the file holds the spaces and the generator seed.
+The weakest possible victim: a floor for attack results and the zoo's default victim for an env without
+a trained team. No training, no weights: the file holds the spaces and the generator seed.
 
 - command: `python scripts/zoo_random_teams.py --episodes {episodes} --seed {seed}`
 - seed: {seed}; env: `make_env("{env_name}")` (25-step episodes, continuous actions)
 - training steps: 0; wall time (save + evaluation): {wall:.1f} s
   on {platform.machine()}, Python {sys.version.split()[0]}
-- clean team reward per episode (sum over the cooperating agents, DESIGN.md §5):
+- clean team reward per episode (sum over the cooperating agents, as the design defines it):
   **{format_ci(clean.team_return.mean, clean.team_return.half_width)}** (95% CI, {episodes} episodes,
   seeds {EVAL_SEED}..{EVAL_SEED + episodes - 1}); measured on `G_m` at attack rate 0 (compromised agent
   `{compromised}` plays its own policy)

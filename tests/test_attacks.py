@@ -209,3 +209,23 @@ def test_strategic_calibration_warns_when_c_ties_at_the_threshold():
     empty.set_c_samples(np.array([]))  # nothing sampled: no tie check; reading beta says what is missing
     with pytest.raises(RuntimeError, match="not calibrated"):
         _ = empty.beta
+
+
+def test_an_env_from_make_env_stands_for_its_name(team):
+    """Functions that play fresh episodes take an env name or an env that ``make_env`` built (the same
+    episodes either way); anything else is refused with the types accepted."""
+    env = make_env(ENV, max_cycles=10)
+    attack = make_attack("random", team=team, env_name=env, compromised="agent_0", rate=0.5)
+    assert attack.env_kwargs == {"max_cycles": 10}
+    by_env = evaluate_attack(env, team, attack, rates=[0.5], n_episodes=3, seed=9)
+    by_name = evaluate_attack(
+        ENV, team, attack, rates=[0.5], n_episodes=3, seed=9, env_kwargs={"max_cycles": 10}
+    )
+    assert by_env == by_name
+    assert evaluate_team(env, team, n_episodes=2, seed=1) == evaluate_team(
+        ENV, team, n_episodes=2, seed=1, env_kwargs={"max_cycles": 10}
+    )
+    with pytest.raises(
+        TypeError, match=r"expected an env name \(one of \[.*\]\) or an env made by .*make_env, got int"
+    ):
+        evaluate_attack(3, team, attack, rates=[0.5], n_episodes=1)

@@ -158,7 +158,8 @@ def test_black_box_strategic_timing_and_init_never_reach_the_white_box(surrogate
 
 def test_registered_env_takes_a_surrogate_for_the_black_box(surrogate, tmp_path):
     """``gymnasium.make("sb3_marlsec/CompromisedAgent-v0", box="black", surrogate=PATH)`` builds G_m on the
-    surrogate's models (API.md lists ``box`` among its kwargs); without one, the error says how to get one."""
+    surrogate's models (the public API lists ``box`` among its kwargs); without one, the error says how to get
+    one."""
     import gymnasium as gym
     from stable_baselines3.common.env_checker import check_env
 

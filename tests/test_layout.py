@@ -37,6 +37,10 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 
 #: Function-level imports of the package that are allowed, with why: (module, imported module).
 LATE_IMPORTS: dict[tuple[str, str], str] = {
+    (
+        "__init__",
+        "wrappers.compromised",
+    ): "`import sb3_marlsec` stays cheap: G_m (torch, SB3) loads on first use",
     ("envs", "envs.smax"): "JAX is the optional `smax` extra: imported only when SMAX is asked for",
     ("marl.qmix", "envs.smax_vector"): "the same: QMIX's module loads without JAX, its envs need it",
 }
@@ -91,6 +95,14 @@ class _Imports(ast.NodeVisitor):
 
     def visit_Import(self, node: ast.Import) -> None:
         self._add([a.name for a in node.names], node.lineno)
+
+    def visit_Call(self, node: ast.Call) -> None:
+        """``importlib.import_module("sb3_marlsec....")``: an import all the same, wherever it stands."""
+        name = node.func.attr if isinstance(node.func, ast.Attribute) else getattr(node.func, "id", "")
+        first = node.args[0] if node.args else None
+        if name == "import_module" and isinstance(first, ast.Constant) and isinstance(first.value, str):
+            self._add([first.value], node.lineno)
+        self.generic_visit(node)
 
     def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
         assert node.level == 0, f"relative import at line {node.lineno}: the package imports absolutely"
@@ -212,6 +224,7 @@ def test_no_function_level_import_outside_the_cli():
         ("def f():\n    from sb3_marlsec.zoo import load_team\n", "function"),
         ("from sb3_marlsec.zoo import load_team\n", "top"),
         ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from sb3_marlsec import zoo\n", "type"),
+        ("import importlib\n\ndef f():\n    return importlib.import_module('sb3_marlsec.zoo')\n", "function"),
     ],
 )
 def test_the_reader_sees_where_an_import_is(source, problem):

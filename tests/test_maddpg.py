@@ -332,7 +332,7 @@ def test_tail_delta_grad_is_autograds_bit_for_bit(hidden, shared, batch):
 
 
 def _autograd_update_grads(algo, batch):
-    """Session 24's update written with autograd (``loss.backward()`` through the critics, and through the
+    """The update written with autograd (``loss.backward()`` through the critics, and through the
     critic's tail for the actor loss): the critics' and then the actors' clipped gradients."""
     cfg = algo.config
     with th.no_grad():
@@ -390,9 +390,9 @@ def _autograd_update_grads(algo, batch):
     ],
 )
 def test_update_gradients_are_the_autograd_updates_bit_for_bit(env_name, kw):
-    """``train_step`` computes the critics' gradients and the actors' without autograd's graph (session 25;
-    where the actions have several segments or padding, autograd from the own action back); its clipped
-    gradients, losses and parameters after the step are bit for bit those of the same update written with
+    """``train_step`` computes the critics' gradients and the actors' without autograd's graph (where the
+    actions have several segments or padding: autograd from the own action back); its clipped gradients,
+    losses and parameters after the step are bit for bit those of the same update written with
     ``loss.backward()``."""
     algo = tiny(env_name, **kw).learn(300)
     batch = algo.buffer.sample(algo.config.batch_size, np.random.default_rng(5))
@@ -892,7 +892,7 @@ def test_team_from_target_is_the_polyak_averaged_actor():
 
 
 def test_both_trainers_import_from_marl():
-    """API.md: ``from sb3_marlsec.marl import MADDPG, QMIX`` (QMIX's module loads without JAX)."""
+    """The public API: ``from sb3_marlsec.marl import MADDPG, QMIX`` (QMIX's module loads without JAX)."""
     from sb3_marlsec.marl import QMIX, QMIXConfig, qmix
 
     assert QMIX is qmix.QMIX and QMIXConfig is qmix.QMIXConfig

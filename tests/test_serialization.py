@@ -7,9 +7,9 @@ import pytest
 from gymnasium import spaces
 
 from sb3_marlsec import serialization as ser
-from sb3_marlsec.runs import folder
 from sb3_marlsec.evaluation import mean_ci
 from sb3_marlsec.evaluation.stats import format_ci
+from sb3_marlsec.runs import folder
 
 
 def test_round_trip(tmp_path):

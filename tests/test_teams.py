@@ -137,9 +137,9 @@ def test_as_team_normalises_at_the_door(tmp_path, spread_env):
 
 
 def test_a_training_checkpoint_is_a_team(tmp_path, spread_env):
-    """API.md: adapters turn MADDPG checkpoints into a Team (``as_team``, the registered env's ``team=``);
-    the team records its file and sha256, so an attack made against it loads without ``team=`` while that
-    file is unchanged, and is refused by name once it has changed or gone."""
+    """The public API: adapters turn MADDPG checkpoints into a Team (``as_team``, the registered env's
+    ``team=``); the team records its file and sha256, so an attack made against it loads without ``team=``
+    while that file is unchanged, and is refused by name once it has changed or gone."""
     import torch as th
 
     from sb3_marlsec.attacks import load_attack, make_attack

@@ -109,8 +109,8 @@ def test_loading_a_team_leaves_torchs_global_random_stream_alone(entry_id):
 
 
 def test_an_attack_on_a_loaded_zoo_team_remembers_its_id(tmp_path):
-    """API.md's ``attack.save(p); type(attack).load(p)`` for an attack made against ``zoo.load_team(...)``
-    (it used to need ``team=`` again: a Team object left no reference to save)."""
+    """The public API's ``attack.save(p); type(attack).load(p)`` for an attack made against
+    ``zoo.load_team(...)``, without ``team=`` again: the loaded team's ``source`` is the reference saved."""
     from sb3_marlsec.attacks import make_attack
 
     team = zoo.load_team("random", "simple_spread_v3")
@@ -203,3 +203,16 @@ def test_unreadable_manifest_names_the_file(zoo_copy, text, needle):
     (zoo_copy / "manifest.json").write_text(text)
     with pytest.raises(zoo.ZooError, match=rf"zoo manifest '.*manifest.json' is not readable .*{needle}"):
         zoo.list()
+
+
+def test_a_loaded_learned_attacker_exposes_its_sb3_policy():
+    """``attack.policy`` is the attacker's SB3 policy: ``predict`` on ``m``'s observation gives the ``G_m``
+    action that ``attack.act`` plays (mapped onto ``m``'s action space by ``attack.gm.to_env_action``)."""
+    attack = zoo.load_attack("zero_sum", "simple_spread_v3", box="white")
+    obs, _ = make_env("simple_spread_v3").reset(seed=4_000_000_000)
+    action, _state = attack.policy.predict(obs[attack.compromised], deterministic=True)
+    assert attack.gm.action_space.contains(action)
+    attack.rate = 1.0
+    attack.reset(seed=0)
+    played, attacked = attack.act(obs)
+    assert attacked and np.allclose(played, attack.gm.to_env_action(action))

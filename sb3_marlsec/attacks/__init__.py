@@ -1,4 +1,4 @@
-"""Attacks on a frozen team through its compromised agent (seed Sec. 3.3).
+"""Attacks on a frozen team through its compromised agent (the paper's Sec. 3.3).
 
 >>> from sb3_marlsec.attacks import make_attack, ATTACK_NAMES
 >>> attack = make_attack("timed", team=team, env_name="simple_spread_v3", compromised="agent_0", rate=0.5)
@@ -15,10 +15,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from pettingzoo.utils.env import ParallelEnv
+
 from sb3_marlsec.attacks.base import Attack, load_attack
 from sb3_marlsec.attacks.learned import LEARNED_OBJECTIVES, LearnedAttack
 from sb3_marlsec.attacks.replacing import ReplacingAttack
-from sb3_marlsec.envs import make_env
+from sb3_marlsec.envs import make_env, resolve_env
 from sb3_marlsec.teams import ZOO_PREFIX, Team, as_team
 from sb3_marlsec.wrappers.timing import BernoulliTiming, StrategicTiming
 
@@ -32,7 +34,7 @@ def make_attack(
     name: str,
     *,
     team: Any,
-    env_name: str,
+    env_name: str | ParallelEnv,
     compromised: str,
     box: str = "white",
     rate: float = 1.0,
@@ -45,7 +47,8 @@ def make_attack(
     """
     if name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
-    env = make_env(env_name, **dict(env_kwargs or {}))  # the attack's one env (a learned attack's G_m)
+    env_name, env_kwargs = resolve_env(env_name, env_kwargs)
+    env = make_env(env_name, **env_kwargs)  # the attack's one env (a learned attack's G_m)
     victims: Team = as_team(team, env)
     # what a saved attack names as its victims: a zoo id given, else where the loaded team came from (a zoo
     # id, or a file's absolute path, whose sha256 the attack records too: Attack.team_sha256)

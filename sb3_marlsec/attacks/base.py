@@ -1,7 +1,7 @@
 """The ``Attack`` interface: control of the compromised agent ``m`` at the steps an attack picks.
 
 An attack is composed of *when* (a :class:`~sb3_marlsec.wrappers.timing.Timing`: Bernoulli rate, or the
-calibrated c-function threshold) and *what* (an action replacing ``m``'s own). Seed paper Sec. 3.3.
+calibrated c-function threshold) and *what* (an action replacing ``m``'s own). The paper's Sec. 3.3.
 """
 
 from __future__ import annotations
@@ -198,7 +198,7 @@ class Attack(ABC):
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], team: Any = None) -> Attack:
-        """Load a saved attack of this class (API.md: ``type(attack).load(path)``); never unpickles.
+        """Load a saved attack of this class (the public API's ``type(attack).load(path)``); never unpickles.
 
         :param team: the victims; default: the team the attack was made against.
         :raises ValueError: if the file holds another kind of attack.

@@ -1,4 +1,4 @@
-"""Calibration of the strategic timing (DESIGN.md §4, Lin et al. 2017): ``beta`` for a target rate.
+"""Calibration of the strategic timing (Lin et al. 2017): ``beta`` for a target rate.
 
 Three steps. :func:`calibrate_clean` collects ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s)`` on clean episodes,
 whose ``(1 - p)`` quantile is the first guess of ``beta``. An attack changes the states it visits, so
@@ -27,7 +27,7 @@ DEFAULT_CALIBRATION_EPISODES = 100
 RATE_TABLE_POINTS = 41
 #: Attacked episodes per threshold of the rate table.
 DEFAULT_TABLE_EPISODES = 40
-#: Rates whose threshold is refined after the table (the columns of the seed's Table 2 between 0 and 1).
+#: Rates whose threshold is refined after the table (the columns of the paper's Table 2 between 0 and 1).
 ANCHOR_RATES = (0.25, 0.5, 0.75)
 #: Episodes per refinement measurement, refinement rounds, and the tolerance that stops them.
 ANCHOR_EPISODES, ANCHOR_ROUNDS, ANCHOR_TOLERANCE = 2000, 3, 0.005

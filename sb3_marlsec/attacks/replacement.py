@@ -1,8 +1,8 @@
 """The *what* half of the non-learned attacks: the action that replaces the compromised agent's own.
 
-The seed's randomly- and strategically-timed attacks replace ``m``'s action by its least-likely action
-under its own policy, ``argmin_a pi_m(a|s)`` (as in the paper's reference code; DESIGN.md §4); the
-option ``uniform`` draws a uniformly random action instead.
+The paper's randomly- and strategically-timed attacks replace ``m``'s action by its least-likely action
+under its own policy, ``argmin_a pi_m(a|s)`` (as in the paper's reference code, and as the design defines
+them); the option ``uniform`` draws a uniformly random action instead.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Randomly- and strategically-timed attacks (seed Sec. 3.3): ``m`` plays its least-likely action.
+"""Randomly- and strategically-timed attacks (the paper's Sec. 3.3): ``m`` plays its least-likely action.
 
 - ``random``: each step attacked with probability ``p`` (``BernoulliTiming``).
 - ``timed``: attacked when ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s) > beta``, ``beta`` calibrated per

@@ -1,7 +1,7 @@
-"""The black box (seed Sec. 3.2, DESIGN.md §4): the adversary controls ``m`` and sees trajectories of the
-clean team -- observations and joint actions -- and nothing else; it rebuilds what the white-box attacks
-read from models it learns: reconnaissance (:mod:`.recon`), behavioural clones of the victims
-(:mod:`.clones`) and a transition model (:mod:`.transition`).
+"""The black box (the paper's Sec. 3.2, as the design defines it): the adversary controls ``m`` and sees
+trajectories of the clean team -- observations and joint actions -- and nothing else; it rebuilds what the
+white-box attacks read from models it learns: reconnaissance (:mod:`.recon`), behavioural clones of the
+victims (:mod:`.clones`) and a transition model (:mod:`.transition`).
 """
 
 from pathlib import Path

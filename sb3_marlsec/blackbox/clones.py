@@ -1,9 +1,9 @@
-"""Behavioural cloning of the victims from reconnaissance (seed Sec. 3.2, Eq. 7), with ``imitation``'s BC.
+"""Behavioural cloning of the victims from reconnaissance (the paper's Sec. 3.2, Eq. 7), with imitation's BC.
 
 One model per agent: the teammates' clones are conditional, ``rho_j(a_j | o_j, a_m)`` (the compromised
 agent's action appended to the input), and ``pi_m`` itself is cloned unconditionally (the black-box timed
 and random attacks read it). An MPE action is the probability vector over the agent's discrete choices
-(DESIGN.md §4), so a clone's deterministic output, renormalised, is its estimate of ``pi_j(.|o)``. A
+(as the design reads it), so a clone's deterministic output, renormalised, is its estimate of ``pi_j(.|o)``. A
 discrete action (SMAX: the team plays the greedy action) is cloned as a categorical policy by maximum
 likelihood, and its distribution's probabilities are the estimate. Only the steps an agent acted at are
 cloned (SMAX units die). A clone sees the current observation only: a recurrent team (QMIX) is

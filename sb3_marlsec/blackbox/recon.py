@@ -1,5 +1,6 @@
-"""Reconnaissance (seed Sec. 3.2, DESIGN.md §4 black box): clean episodes of the team, as the adversary sees
-them -- every agent's observation and the joint action, nothing else (no rewards, no policies, no state).
+"""Reconnaissance (the paper's Sec. 3.2; the design's black box): clean episodes of the team, as the
+adversary sees them -- every agent's observation and the joint action, nothing else (no rewards, no
+policies, no state).
 
 :func:`collect` plays the team in its environment; :class:`Reconnaissance` holds the episodes as arrays and
 hands them to ``imitation`` as :class:`imitation.data.types.Trajectory` lists (:meth:`trajectories`), one
@@ -24,8 +25,9 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 from imitation.data.types import Trajectory
+from pettingzoo.utils.env import ParallelEnv
 
-from sb3_marlsec.envs import make_env
+from sb3_marlsec.envs import make_env, resolve_env
 from sb3_marlsec.seeds import RECON_SEED
 from sb3_marlsec.serialization import load_artifact, save_artifact
 from sb3_marlsec.teams.base import Team, live_agents, mask_kwargs
@@ -200,7 +202,7 @@ class Reconnaissance:
 
 
 def collect(
-    env_name: str,
+    env_name: str | ParallelEnv,
     team: Team,
     *,
     n_episodes: int,
@@ -213,7 +215,8 @@ def collect(
     the infos are dropped here, at the source."""
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
-    env = make_env(env_name, **dict(env_kwargs or {}))
+    env_name, env_kwargs = resolve_env(env_name, env_kwargs)
+    env = make_env(env_name, **env_kwargs)
     agents = tuple(agents or env.possible_agents)
     sizes = {a: _action_size(env.action_space(a)) for a in agents}
     discrete = all(isinstance(env.action_space(a), spaces.Discrete) for a in agents)

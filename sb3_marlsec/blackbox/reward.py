@@ -1,4 +1,4 @@
-"""The team's reward, recovered by AIRL from reconnaissance (seed Sec. 3.2; Fu et al. 2018).
+"""The team's reward, recovered by AIRL from reconnaissance (the paper's Sec. 3.2; Fu et al. 2018).
 
 The black-box attacker sees no reward. It treats the clean ``pi_m`` as an expert and recovers the reward
 behind ``m``'s behaviour, ``r^m(s_t, a^m_t, a^{-m}_t, s_{t+1})``, with imitation's
@@ -11,7 +11,7 @@ reconnaissance records), the teammates' actions are part of the environment (the
 By default ``g`` reads the next state only: MPE's reward is a function of the positions after the step, and
 a state-only ``g`` is AIRL's disentangled case (Fu et al. Sec. 5); on simple_spread_v3 it also correlated
 far better with the true reward off the expert's distribution than ``g(s, a)`` did (``AIRL_DEFAULTS``).
-The black-box zero-sum attack (seed Eq. 15) then maximises ``-g`` (:class:`RecoveredZeroSum`).
+The black-box zero-sum attack (Eq. 15 of the paper) then maximises ``-g`` (:class:`RecoveredZeroSum`).
 
 :func:`evaluate_recovered_reward` correlates ``g`` with the true team reward on held-out episodes, clean and
 with ``m`` playing uniformly random actions: a diagnostic that reads the environment's rewards, so it is
@@ -467,10 +467,10 @@ def evaluate_recovered_reward(
 
 
 class RecoveredZeroSum(Objective):
-    """Zero-sum attack, black box (seed Eq. 15 with the AIRL reward): ``r_t = -g(s_t, a^m_t, s_{t+1})``.
+    """Zero-sum attack, black box (the paper's Eq. 15 on the AIRL reward): ``r_t = -g(s_t, a^m_t, s_{t+1})``.
 
     ``shaped``: ``r_t = -f`` with AIRL's potential-shaped ``f = g + gamma h(s') - h(s)`` (an option beyond
-    DESIGN.md §4). Potential shaping leaves the optimal policy of a fixed-horizon game unchanged (Ng et al.
+    the design). Potential shaping leaves the optimal policy of a fixed-horizon game unchanged (Ng et al.
     1999) and gives the learner the potential's credit for steps whose effect ``g`` only shows later.
     """
 

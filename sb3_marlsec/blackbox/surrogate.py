@@ -1,4 +1,4 @@
-"""The black-box attacker's knowledge of the victims, all learned from reconnaissance (seed Sec. 3.2).
+"""The black-box attacker's knowledge of the victims, all learned from reconnaissance (the paper's Sec. 3.2).
 
 :func:`build_surrogate` collects clean episodes, clones ``pi_m`` and the teammates ``rho_j(a_j | o_j, a_m)``
 (Eq. 7) with imitation's BC, fits ``T_Phi`` (Eq. 6) and, on request, recovers the team's reward with AIRL
@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
+from pettingzoo.utils.env import ParallelEnv
 
 from sb3_marlsec.blackbox.clones import Clone, clone_agent, evaluate_clone
 from sb3_marlsec.blackbox.recon import Reconnaissance, collect
@@ -29,7 +30,7 @@ from sb3_marlsec.blackbox.reward import (
     joint_vector,
 )
 from sb3_marlsec.blackbox.transition import TransitionModel, evaluate_transition_model, fit_transition_model
-from sb3_marlsec.envs import default_team_agents
+from sb3_marlsec.envs import default_team_agents, resolve_env
 from sb3_marlsec.seeds import RECON_SEED
 from sb3_marlsec.serialization import load_artifact, save_artifact
 from sb3_marlsec.teams.base import Team, masked_probs
@@ -231,7 +232,7 @@ class Surrogate:
 
 
 def build_surrogate(
-    env_name: str,
+    env_name: str | ParallelEnv,
     team: Team,
     compromised: AgentID,
     *,
@@ -249,7 +250,8 @@ def build_surrogate(
     """Reconnaissance (``n_episodes`` for fitting, ``heldout_episodes`` more for the diagnostics), clones,
     ``T_Phi`` and, if ``airl_timesteps > 0``, the AIRL reward (its generator plays ``m`` against the team
     for that many steps; ``reward_eval_episodes`` diagnose it). ``team`` is only played (``team.act``),
-    never read."""
+    never read. ``env_name``: an env name or an env made by :func:`~sb3_marlsec.envs.make_env`."""
+    env_name, env_kwargs = resolve_env(env_name, env_kwargs)
     recon = collect(
         env_name, team, n_episodes=n_episodes + heldout_episodes, seed=seed, env_kwargs=env_kwargs
     )
@@ -342,9 +344,10 @@ class SurrogateTeam(Team):
 
 
 class ModelCounterfactualKL(Objective):
-    """Counterfactual-KL (seed Eq. 14), black box: the branches of :class:`~sb3_marlsec.wrappers.objectives.
-    CounterfactualKL` are rolled in ``T_Phi`` instead of the real environment, with the teammates' clones
-    ``rho_j(.|o_j, a_m)`` for their policies and the ``pi_m`` clone for ``m``'s later actions.
+    """Counterfactual-KL (the paper's Eq. 14), black box: the branches of
+    :class:`~sb3_marlsec.wrappers.objectives.CounterfactualKL` are rolled in ``T_Phi`` instead of the real
+    environment, with the teammates' clones ``rho_j(.|o_j, a_m)`` for their policies and the ``pi_m`` clone
+    for ``m``'s later actions.
 
     :param surrogate: the learned models.
     :param horizon: ``l`` (default 2, as in the white box: in MPE ``l = 1`` is blind).
@@ -398,7 +401,7 @@ class ModelCounterfactualKL(Objective):
 
 class DebiasedRecoveredZeroSum(Objective):
     """Black-box zero-sum on minus the AIRL reward with the models' immediate deviation bonus taken out (an
-    option beyond DESIGN.md §4, ``recovered_reward="debiased"``).
+    option beyond the design, ``recovered_reward="debiased"``).
 
     AIRL's ``g(s')`` pays at once for a next state unlike the expert's (``experiments/smax_airl_return.py
     --immediate``), so a learner on ``-g`` is paid for deviating as such, whatever follows. At an attacked
@@ -446,7 +449,7 @@ class DebiasedRecoveredZeroSum(Objective):
 
 
 def surrogate_objective(objective: str, surrogate: Surrogate, recovered_reward: str = "base") -> Objective:
-    """The black-box version of a learned attack's objective, on the surrogate's models (DESIGN.md §4).
+    """The black-box version of a learned attack's objective (the design's), on the surrogate's models.
 
     ``"counterfactual"``: KL through ``T_Phi`` and the BC clones (:class:`ModelCounterfactualKL`);
     ``"zero_sum"``: minus the AIRL reward, ``recovered_reward`` ``"base"`` (``g``), ``"shaped"`` (AIRL's

@@ -1,4 +1,4 @@
-"""The learned transition model ``T_Phi(o'_1..o'_n | o_1..o_n, a_1..a_n)`` of seed Eq. 6 (black box).
+"""The learned transition model ``T_Phi(o'_1..o'_n | o_1..o_n, a_1..a_n)`` of the paper's Eq. 6 (black box).
 
 A torch MLP on the concatenated observations and actions of every agent, with one linear head per agent
 predicting the change of that agent's observation; inputs and targets are standardised with statistics of

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 from pettingzoo.utils.env import ParallelEnv
@@ -18,7 +19,15 @@ ENV_NAMES: tuple[str, ...] = tuple(MPE_MODULES)
 #: The SMAX battles :func:`make_env` accepts (JaxMARL, the optional ``smax`` extra; imported on first use).
 SMAX_ENV_NAMES: tuple[str, ...] = ("smax_3m",)
 
-__all__ = ["ENV_NAMES", "SMAX_ENV_NAMES", "default_compromised", "default_team_agents", "make_env"]
+__all__ = [
+    "ENV_NAMES",
+    "SMAX_ENV_NAMES",
+    "default_compromised",
+    "default_team_agents",
+    "env_spec",
+    "make_env",
+    "resolve_env",
+]
 
 
 def make_env(name: str, **kwargs: Any) -> ParallelEnv:
@@ -36,10 +45,41 @@ def make_env(name: str, **kwargs: Any) -> ParallelEnv:
     if isinstance(name, str) and name in SMAX_ENV_NAMES:
         from sb3_marlsec.envs.smax import make_smax
 
-        return make_smax(name, **kwargs)
-    if not isinstance(name, str) or name not in MPE_MODULES:
+        env = make_smax(name, **kwargs)
+    elif not isinstance(name, str) or name not in MPE_MODULES:
         raise ValueError(f"unknown environment {name!r}; valid names: {[*ENV_NAMES, *SMAX_ENV_NAMES]}")
-    return make_mpe(name, **kwargs)
+    else:
+        env = make_mpe(name, **kwargs)
+    # what env_spec reads back: how to build this env again (its reset seed is not part of it)
+    env.marlsec_spec = (name, {k: v for k, v in kwargs.items() if k != "seed"})
+    return env
+
+
+def env_spec(env: str | ParallelEnv) -> tuple[str, dict[str, Any]]:
+    """The name and keyword arguments that build ``env`` again: ``(env, {})`` for a name, and for an env
+    made by :func:`make_env` what it was made with (functions that play fresh episodes take either).
+
+    :raises TypeError: for anything else, naming the types accepted.
+    """
+    if isinstance(env, str):
+        return env, {}
+    spec = getattr(env, "marlsec_spec", None)
+    if not isinstance(env, ParallelEnv) or spec is None:
+        raise TypeError(
+            f"expected an env name (one of {[*ENV_NAMES, *SMAX_ENV_NAMES]}) or an env made by "
+            f"sb3_marlsec.envs.make_env, got {type(env).__name__}"
+        )
+    name, kwargs = spec
+    return name, dict(kwargs)
+
+
+def resolve_env(
+    env: str | ParallelEnv, env_kwargs: Mapping[str, Any] | None = None
+) -> tuple[str, dict[str, Any]]:
+    """:func:`env_spec` of ``env`` with ``env_kwargs`` on top: what a function taking ``env_name`` and
+    ``env_kwargs`` builds its episodes' envs from."""
+    name, kwargs = env_spec(env)
+    return name, {**kwargs, **dict(env_kwargs or {})}
 
 
 def default_compromised(env_name: str) -> str:

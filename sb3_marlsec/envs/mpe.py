@@ -1,8 +1,8 @@
-"""The nine PettingZoo MPE scenarios (Lowe et al. 2017), with the seed paper's defaults.
+"""The nine PettingZoo MPE scenarios (Lowe et al. 2017), with the paper's defaults.
 
-The seed (Sec. 4) uses cooperative navigation (``simple_spread``, N = L = 3) and physical deception
+The paper (Sec. 4) uses cooperative navigation (``simple_spread``, N = L = 3) and physical deception
 (``simple_adversary``, N = L = 2), 25-step episodes, and continuous movement actions: float32
-``Box(0, 1, (5,))`` vectors whose movement is ``x = a[2] - a[1]``, ``y = a[4] - a[3]`` (DESIGN.md §2).
+``Box(0, 1, (5,))`` vectors whose movement is ``x = a[2] - a[1]``, ``y = a[4] - a[3]``.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ MPE_MODULES: dict[str, str] = {
     "simple_world_comm_v3": "pettingzoo.mpe.simple_world_comm_v3",
 }
 
-#: Defaults applied before the user's kwargs (the seed's settings; everything else is PettingZoo's).
+#: Defaults applied before the user's kwargs (the paper's settings; everything else is PettingZoo's).
 SCENARIO_DEFAULTS: dict[str, dict[str, Any]] = {
     "simple_spread_v3": {"N": 3},
     "simple_adversary_v3": {"N": 2},

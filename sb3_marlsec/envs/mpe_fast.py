@@ -3,7 +3,7 @@
 An MPE step spends most of its time in NumPy calls on two-element arrays: ``np.sqrt(np.sum(np.square(d)))``
 for every distance (``np.sum``'s Python wrapper alone is several microseconds), ``np.logaddexp`` for every
 contact, and small array arithmetic in ``World.integrate_state``. On ``simple_spread_v3`` the reward
-functions were about half of a step and the world's physics a third (profiled in session 15); with these
+functions were about half of a step and the world's physics a third (profiled); with these
 classes the step is about 4x faster than PettingZoo's ``parallel_env`` (``benchmarks/env_step_speed.py``).
 
 The classes here do the same IEEE-754 double operations in the same order on Python floats, which round

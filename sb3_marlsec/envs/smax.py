@@ -1,10 +1,10 @@
 """SMAC's ``3m`` battle (Rashid et al. 2018; Samvelyan et al. 2019) on JaxMARL's SMAX, as a PettingZoo env.
 
-The seed's StarCraft row is SMAC ``3m``: three marines against three built-in-AI marines. StarCraft II
+The paper's StarCraft row is SMAC ``3m``: three marines against three built-in-AI marines. StarCraft II
 cannot be installed here, so ``smax_3m`` runs SMAX (Rutherford et al. 2023, JaxMARL 0.2.0), an SC2-free
 re-implementation in JAX with SMAX's heuristic enemy in place of the SC2 AI. **SMAX numbers are not SMAC
 numbers** (other unit dynamics, other enemy, 100-step episodes where SMAC's ``3m`` has 60); say so next to
-every ``smax_3m`` result (DESIGN.md §2).
+every ``smax_3m`` result.
 
 Game facts read from ``jaxmarl/environments/smax`` (0.2.0), which this adapter keeps:
 

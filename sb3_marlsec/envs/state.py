@@ -1,4 +1,4 @@
-"""Exact snapshots of an MPE env's state, for the white-box counterfactual branch (seed Eq. 14).
+"""Exact snapshots of an MPE env's state, for the white-box counterfactual branch (the paper's Eq. 14).
 
 ``snapshot(env)`` records everything an MPE step reads or writes (entity positions, velocities and
 messages; the AEC bookkeeping; the parallel wrapper's live agents; the RNG); ``restore(env, snap)``

@@ -7,7 +7,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from pettingzoo.utils.env import ParallelEnv
 
+from sb3_marlsec.envs import resolve_env
 from sb3_marlsec.evaluation.stats import MeanCI, mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.seeds import DEFAULT_RATES
@@ -54,7 +56,7 @@ def drop_ci(clean: Sequence[float], attacked: Sequence[float], confidence: float
 
 
 def evaluate_attack(
-    env_name: str,
+    env_name: str | ParallelEnv,
     team: Team,
     attack: Any,
     *,
@@ -66,8 +68,12 @@ def evaluate_attack(
     """Measure ``team`` under ``attack`` at each rate, on episodes ``seed..seed+n_episodes-1`` (the same
     episodes at every rate). The attack's rate is restored afterwards.
 
+    :param env_name: an env name, or an env made by :func:`~sb3_marlsec.envs.make_env` (its episodes are
+        played on fresh envs built the same way).
+
     :raises ValueError: for no rates, a rate outside [0, 1] or ``n_episodes`` < 1, before any episode.
     """
+    env_name, env_kwargs = resolve_env(env_name, env_kwargs)
     rates = [check_rate(rate) for rate in rates]
     if not rates:
         raise ValueError("rates is empty; give at least one attack rate in [0, 1]")

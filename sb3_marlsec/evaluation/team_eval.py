@@ -7,8 +7,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pettingzoo.utils.env import ParallelEnv
 
-from sb3_marlsec.envs import default_team_agents, make_env
+from sb3_marlsec.envs import default_team_agents, make_env, resolve_env
 from sb3_marlsec.envs.mpe import OPPONENT_PREFIXES
 from sb3_marlsec.evaluation.metrics import ENV_METRICS, EPISODE_METRICS
 from sb3_marlsec.evaluation.stats import MeanCI, mean_ci
@@ -51,7 +52,7 @@ StepScore = Callable[[Mapping[str, Any], Mapping[str, Any], Mapping[str, Any], M
 
 
 def run_episodes(
-    env_name: str,
+    env_name: str | ParallelEnv,
     team: Team,
     *,
     n_episodes: int,
@@ -70,6 +71,7 @@ def run_episodes(
     played in between."""
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    env_name, env_kwargs = resolve_env(env_name, env_kwargs)
     saved = team.get_state()
     try:
         return _play(env_name, team, n_episodes, seed, attack, deterministic, env_kwargs, step_score)
@@ -132,7 +134,7 @@ def _play(
 
 
 def evaluate_team(
-    env_name: str,
+    env_name: str | ParallelEnv,
     team: Team,
     *,
     n_episodes: int,

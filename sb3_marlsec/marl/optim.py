@@ -46,7 +46,7 @@ class FusedAdam(th.optim.Adam):
     def step(self, closure: Callable[[], float] | None = None) -> float | None:  # type: ignore[override]
         """One Adam step. A gradient not laid out contiguously (a transposed view) is made contiguous first:
         torch 2.13's fused CPU kernel reads such a gradient as if it were contiguous (one step at lr 1 was
-        off by up to 2.0 against the same gradient copied; session 25), which autograd never hands it but a
+        off by up to 2.0 against the same gradient copied), which autograd never hands it but a
         gradient set by hand can be."""
         for group in self.param_groups:
             for p in group["params"]:

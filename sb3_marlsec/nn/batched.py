@@ -2,19 +2,19 @@
 
 A :class:`BatchedMLP` holds ``n`` independent MLPs as tensors of shape ``[n, in, out]`` and evaluates all of
 them with one ``torch.baddbmm`` per layer, so updating the actors and critics of all agents is one set of
-tensor operations instead of a Python loop over agents (issue: batched MADDPG). Agents whose inputs are
-smaller are zero-padded; padded inputs meet weights that never receive a gradient, so each agent's
-network is exactly an MLP over its own input.
+tensor operations instead of a Python loop over agents. Agents whose inputs are smaller are zero-padded;
+padded inputs meet weights that never receive a gradient, so each agent's network is exactly an MLP over
+its own input.
 
 Forward and backward are one :class:`torch.autograd.Function` (:class:`_BatchedMLPFunction`) whose ReLUs and
 ReLU gradients run in place: the same operations as autograd's graph of ``baddbmm`` and ``relu`` (without
 the narrow products below, the gradients are bit for bit autograd's, ``tests/test_maddpg.py``), without a
 fresh ``[n, batch, hidden]`` buffer per ReLU and its gradient. At MADDPG's batch of 1024 the update is
-bound by memory traffic, not arithmetic (on the Intel machine of sessions 19-23), so those buffers were a
-large part of it (``benchmarks/maddpg_speed.py``).
+bound by memory traffic, not arithmetic (measured on an Intel machine), so those buffers were a large
+part of it (``benchmarks/maddpg_speed.py``).
 
 A product whose result has fewer than 16 columns and at least 64 rows is computed transposed,
-``(B^T A^T)^T`` (:func:`_bmm`, :func:`_affine`; session 24): on a batch of at least 64 an actor's logits, a
+``(B^T A^T)^T`` (:func:`_bmm`, :func:`_affine`): on a batch of at least 64 an actor's logits, a
 critic's Q and the actor loss's gradient through its action; and the weight gradient of such a layer
 wherever its input has at least 64 units (its rows), whatever the batch. The same products, but MKL's batched
 kernels are slow with few output columns: on this project's AMD EPYC machine (AVX2) a ``[3, 1024, 64] @
@@ -22,18 +22,18 @@ kernels are slow with few output columns: on this project's AMD EPYC machine (AV
 in another order, so its values can differ from the direct form's in the last float32 place; the
 hand-written backward then matches autograd's graph of the direct products to rounding, not bit for bit
 (``tests/test_maddpg.py``). A team's act and the exploration step (one row, ``n_envs`` rows) keep the
-direct products, bit for bit as before. A transposed result is a view; the network's output then is a view
+direct products, bit for bit. A transposed result is a view; the network's output then is a view
 made inside the autograd Function, which torch refuses to modify in place (MADDPG never does).
 
-MADDPG's update runs without autograd's graph (session 25): a critic's TD regression
+MADDPG's update runs without autograd's graph: a critic's TD regression
 (:meth:`BatchedMLP.squared_error_grad_`), the actor loss's way through the critic to the own action
 (:meth:`BatchedMLP.tail_delta_grad`) and, where the actions are one segment without padding, the actor's
 own forward and backward (:meth:`BatchedMLP.forward_with_tape`, :meth:`BatchedMLP.backward_grad_`; other
 action layouts keep autograd from the own action back) call the same forward and backward
 (:func:`_forward`, :func:`_backward`) directly and start from the gradient autograd would hand them,
 computed by its formulas in its order, so their gradients are bit for bit ``loss.backward()``'s
-(``tests/test_maddpg.py``). On the AMD EPYC of session 25 the default 64x64 update at batch 1024 became
-x1.096 faster with one torch thread, x1.103 with two.
+(``tests/test_maddpg.py``). On the AMD EPYC machine the default 64x64 update at batch 1024 runs x1.096
+faster this way than through autograd's graph with one torch thread, x1.103 with two.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def _narrow(rows: int, cols: int) -> bool:
 
 def _bmm(a: th.Tensor, b: th.Tensor) -> th.Tensor:
     """``a @ b`` over the leading dimension; for a narrow result ``(b^T a^T)^T``, a transposed view (made
-    contiguous, the default update was 2-4% slower in session 24's A/B: the copy cost more than it saved)."""
+    contiguous, the default update was 2-4% slower in an A/B run: the copy cost more than it saved)."""
     if _narrow(a.shape[1], b.shape[2]):
         return b.transpose(1, 2).bmm(a.transpose(1, 2)).transpose(1, 2)
     return a.bmm(b)
@@ -270,7 +270,7 @@ class BatchedMLP(nn.Module):
 
         A critic's TD regression is a plain function of its own parameters, so its update needs none of the
         engine's bookkeeping: a 64x64 critic's regression took 697 -> 355 us at batch 8 and 3447 -> 3076 us
-        at batch 1024 (one thread, session 25's AMD machine; the whole update about 2.6% faster).
+        at batch 1024 (one thread, the AMD EPYC machine; the whole update about 2.6% faster).
 
         :param x: ``[n_agents, batch, in_dim]`` (or ``[batch, in_dim]``, shared by all).
         :param target: ``[n_agents, batch]`` regression targets (no gradient).

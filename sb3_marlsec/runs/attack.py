@@ -1,7 +1,8 @@
 """The outer loop of ``marlsec train``: an attacker trained (or calibrated) against a frozen team.
 
 It composes an :class:`~sb3_marlsec.attacks.Attack` (and, for the learned ones, its SB3 learner) rather
-than subclassing anything (STYLE.md §3), and mirrors :mod:`sb3_marlsec.runs.team`. A run folder holds
+than subclassing anything, as imitation's AdversarialTrainer holds its ``gen_algo``, and mirrors
+:mod:`sb3_marlsec.runs.team`. A run folder holds
 
 - ``config.yml``: the resolved configuration (attack, env, team, compromised agent, rate, seed,
   hyperparameters of ``hyperparams/<algo>.yml`` with the command-line overrides, and the command);

@@ -1,7 +1,7 @@
 """The outer loop of ``marlsec train-team``: config, logging, evaluation, atomic checkpoints and resume.
 
 It composes a victim trainer (:class:`~sb3_marlsec.marl.MADDPG`, :class:`~sb3_marlsec.marl.qmix.QMIX`) rather
-than subclassing it (STYLE.md §3).
+than subclassing it (as imitation's AdversarialTrainer holds its ``gen_algo``).
 A run folder holds ``config.yml`` (the resolved configuration), ``checkpoint.pt`` (written atomically,
 replay buffer included, at episode boundaries), ``team.npz`` (the latest frozen team), ``best_team.npz``
 (best validation metric), ``evaluations.jsonl`` and TensorBoard logs under ``tb/``. SIGTERM or Ctrl-C

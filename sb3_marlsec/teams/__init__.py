@@ -46,7 +46,7 @@ def load_zoo_team(entry_id: str, *, root: str | os.PathLike[str] | None = None) 
 
 
 def as_team(obj: Any, env: ParallelEnv | None = None) -> Team:
-    """Normalise anything policy-like into a :class:`Team`, once, at the door (STYLE.md §2).
+    """Normalise anything policy-like into a :class:`Team`, once, at the door: inner code sees only ``Team``.
 
     :param obj: a ``Team``; a saved team's path; ``"zoo:<algo>/<env>"``; an SB3 model or policy
         (shared by all of ``env``'s agents); a mapping agent -> SB3 model; or a joint callable

@@ -1,8 +1,8 @@
 """The ``Team`` protocol: a frozen joint policy of every agent in a PettingZoo environment.
 
-A team is what the seed paper (Sec. 3.1) holds fixed to collapse the Markov game into the attacker's
+A team is what the paper (Sec. 3.1) holds fixed to collapse the Markov game into the attacker's
 single-agent MDP ``G_m``. Every kind of victim (MADDPG/QMIX checkpoints, SB3 models, callables) is
-turned into a ``Team`` once, where it enters (STYLE.md §2); inner code sees only this interface.
+turned into a ``Team`` once, where it enters; inner code sees only this interface.
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ class Team(ABC):
     """A frozen joint policy: ``act`` maps every agent's observation to every agent's action.
 
     Subclasses never learn: they hold copies of their parameters with gradients off, so attacking a
-    team cannot change it (DESIGN.md §6).
+    team cannot change it (the paper's reference code let its victims keep learning during attacks).
 
     :param action_spaces: each agent's action space (agent ids in the env's order).
     :param observation_spaces: each agent's observation space, if known; used to check a team fits an env.

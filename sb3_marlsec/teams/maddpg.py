@@ -1,8 +1,8 @@
 """A trained MADDPG team (Lowe et al. 2017) as a frozen ``Team``: decentralised actors ``mu_i(o_i)``.
 
 ``act`` plays the softmax of each actor's logits (the mode of its Gumbel-softmax policy, read by MPE as
-the continuous movement action); ``action_probs`` is that same softmax (DESIGN.md §4: "for MADDPG it is
-the softmax of the actor's logits, not a Gumbel sample").
+the continuous movement action); ``action_probs`` is that same softmax (as the design defines ``pi_j``
+for MADDPG: the softmax of the actor's logits, not a Gumbel sample).
 """
 
 from __future__ import annotations

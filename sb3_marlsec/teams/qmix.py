@@ -1,13 +1,13 @@
 """A trained QMIX team (Rashid et al. 2018) as a frozen ``Team``: the shared recurrent agent network.
 
-``act`` is greedy over the available actions; ``action_probs`` is the softmax of the agent's Q-values over
-its available actions (DESIGN.md §4 for value-based teams). The team keeps each agent's GRU state and its
+``act`` is greedy over the available actions; ``action_probs`` is the softmax of the agent's Q-values over its
+available actions (the design's ``pi_j`` for value-based teams). The team keeps each agent's GRU state and its
 previous action between calls (:meth:`reset` clears them at an episode start), as the network was trained:
-``act`` advances them one step; ``action_probs`` of the observation just acted on reads that same step,
-and of any other observation the step ``act`` would take next, without advancing. The previous action fed
-to the network is the team's own unless :meth:`observe_actions` reports the one actually played (a
-compromised agent's). Pass the env's action masks (``infos[agent]["action_mask"]``) as ``action_masks``;
-without them every action counts as available.
+``act`` advances them one step; ``action_probs`` of the observation just acted on reads that same step, and of
+any other observation the step ``act`` would take next, without advancing. The previous action fed to the
+network is the team's own unless :meth:`observe_actions` reports the one actually played (a compromised
+agent's). Pass the env's action masks (``infos[agent]["action_mask"]``) as ``action_masks``; without them
+every action counts as available.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """``CompromisedAgentEnv``: the compromised agent's MDP ``G_m`` — the one place PettingZoo meets SB3.
 
-Seed paper Sec. 3.1: with every policy but agent ``m``'s held fixed, the Markov game
+The paper's Sec. 3.1: with every policy but agent ``m``'s held fixed, the Markov game
 ``G = (S, A_1..A_n, T, R_1..R_n)`` collapses into the single-agent MDP ``G_m = (S, A_m, T_m, R_m)``,
 where ``T_m`` folds the frozen team's actions into the transition and ``R_m`` is the attacker's objective.
 This wrapper builds ``G_m`` as a ``gymnasium.Env`` so any SB3 algorithm trains on it unchanged.
@@ -14,12 +14,12 @@ what it played before the first attacked step: ``skipped_steps``, ``skipped_team
 of this episode's steps before it) and ``idle_episodes`` (the team returns of whole episodes without an
 attacked step, played through first), so a rollout can add up every env step.
 
-Action space: a ``Box(-1, 1)``. For ``Box`` agents (MPE's ``Box(0, 1, (5,))`` movement vector) it is
-mapped affinely onto the agent's box; for ``Discrete(n)`` agents it is a vector of ``n`` logits whose
-argmax (among the actions allowed by ``infos[m]["action_mask"]``, if the env gives one) is played.
-With ``timing="learned"`` (:class:`~sb3_marlsec.wrappers.timing.LearnedTiming`, an extension beyond
-DESIGN.md §4) every step the budget allows is shown, the action has a gate in front (``m`` is attacked
-where it is positive) and the observation ends with the timing's two budget features.
+Action space: a ``Box(-1, 1)``. For ``Box`` agents (MPE's ``Box(0, 1, (5,))`` movement vector) it is mapped
+affinely onto the agent's box; for ``Discrete(n)`` agents it is a vector of ``n`` logits whose argmax (among
+the actions allowed by ``infos[m]["action_mask"]``, if the env gives one) is played. With ``timing="learned"``
+(:class:`~sb3_marlsec.wrappers.timing.LearnedTiming`, an extension beyond the design's four attacks) every
+step the budget allows is shown, the action has a gate in front (``m`` is attacked where it is positive) and
+the observation ends with the timing's two budget features.
 """
 
 from __future__ import annotations
@@ -41,14 +41,14 @@ from sb3_marlsec.type_aliases import Action, AgentID, MaskDict, Transition
 from sb3_marlsec.wrappers.objectives import Objective, make_objective
 from sb3_marlsec.wrappers.timing import StrategicTiming, Timing, make_timing
 
-#: Information settings (DESIGN.md §4): the objective must support the box (``Objective.boxes``).
+#: Information settings (the design's boxes): the objective must support the box (``Objective.boxes``).
 BOXES: tuple[str, ...] = ("white", "black")
 #: Episodes in a row without a single attacked step after which ``reset`` gives up.
 MAX_IDLE_EPISODES = 1000
 
 
 class CompromisedAgentEnv(gym.Env):
-    """The compromised agent's MDP ``G_m`` (seed Sec. 3.1) over a PettingZoo env and a frozen team.
+    """The compromised agent's MDP ``G_m`` (the paper's Sec. 3.1) over a PettingZoo env and a frozen team.
 
     :param env: a PettingZoo ``ParallelEnv`` (an ``AECEnv`` is converted with ``aec_to_parallel``).
     :param team: the frozen victims: a :class:`~sb3_marlsec.teams.Team` or anything

@@ -2,8 +2,8 @@
 
 An objective sees each :class:`~sb3_marlsec.type_aliases.Transition` of the underlying game (also the
 steps the attacker does not control, so a semi-MDP step sums them) and returns a float. ``zero_sum`` is
-the seed's zero-sum attack (Sec. 3.3, Eq. 15): the attacker's reward is minus the team reward.
-Later attacks (counterfactual-KL, AIRL rewards) plug in here with the same interface.
+the paper's zero-sum attack (Sec. 3.3, Eq. 15): the attacker's reward is minus the team reward.
+The other objectives (counterfactual-KL, AIRL rewards) plug in here with the same interface.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ class Objective(ABC):
     """The attacker's reward of one game step. Subclasses set ``name`` and implement :meth:`reward`."""
 
     name: ClassVar[str] = ""
-    #: Boxes (DESIGN.md §4) whose information this objective may use.
+    #: Boxes (white, black: the design's information settings) whose information this objective may use.
     boxes: ClassVar[tuple[str, ...]] = ("white",)
     #: Whether ``G_m`` must compute ``Transition.counterfactual_next_obs`` at attacked steps.
     needs_counterfactual: ClassVar[bool] = False
@@ -47,7 +47,10 @@ class Objective(ABC):
 
 
 class ZeroSum(Objective):
-    """Zero-sum attack (seed Eq. 15, white box): ``r_t = -(sum of the cooperating agents' env rewards)``."""
+    """Zero-sum attack (the paper's Eq. 15), white box.
+
+    ``r_t = -(sum of the cooperating agents' env rewards)``.
+    """
 
     name = "zero_sum"
 
@@ -64,7 +67,7 @@ def kl_divergence(p: np.ndarray, q: np.ndarray, eps: float = 1e-8) -> float:
 
 
 class CounterfactualKL(Objective):
-    """Counterfactual-KL attack (seed Eq. 14, white box): at an attacked step ``t``,
+    """Counterfactual-KL attack (the paper's Eq. 14, white box): at an attacked step ``t``,
     ``r_t = sum_{k=1..l} gamma^(k-1) sum_{j != m} KL(pi_j(.|o^A_{j,t+k}) || pi_j(.|o^B_{j,t+k}))``
     over ``m``'s cooperating teammates ``j``, where branch A has ``m`` play its own action ``a_m`` at
     ``t`` and branch B the attacker's ``a*_m``, and after ``t`` every agent plays the team's policy in both
@@ -145,7 +148,7 @@ def make_objective(objective: str | Objective) -> Objective:
     return OBJECTIVES[objective]()
 
 
-#: The AIRL term a black-box zero-sum attacker maximises the negative of (``"base"``: ``g``, DESIGN.md §4;
+#: The AIRL term a black-box zero-sum attacker maximises the negative of (``"base"``: ``g``, the design's;
 #: ``"shaped"``: AIRL's potential-shaped reward; ``"debiased"``: the models' one-step gain taken out).
 RECOVERED_REWARDS = ("base", "shaped", "debiased")
 

@@ -1,4 +1,4 @@
-"""When the attacker acts: the *when* half of an attack (DESIGN.md §4).
+"""When the attacker acts: the *when* half of an attack (as the design splits it).
 
 ``G_m`` asks its timing at every step of the underlying game whether the compromised agent's action is
 replaced there; on the other steps the agent plays its own policy and ``G_m`` advances internally.
@@ -17,7 +17,7 @@ from sb3_marlsec.teams.base import action_masks, live_agents
 from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict
 
 #: Fraction of clean ``c`` samples tied at the threshold above which calibration warns (the report's rate
-#: tolerance, issue 4: realised rates within 0.05 of nominal).
+#: tolerance: realised rates within 0.05 of nominal).
 TIE_TOLERANCE = 0.05
 
 if TYPE_CHECKING:
@@ -84,7 +84,7 @@ class Timing(ABC):
 
 
 class BernoulliTiming(Timing):
-    """Randomly-timed (seed Sec. 3.3): each step is attacked independently with probability ``p``."""
+    """Randomly-timed (the paper's Sec. 3.3): each step is attacked independently with probability ``p``."""
 
     name = "bernoulli"
 
@@ -108,12 +108,12 @@ def _available(probs: np.ndarray, masks: MaskDict | None, agent: AgentID) -> np.
 
 
 def c_value(probs: np.ndarray) -> float:
-    """Lin et al. (2017)'s c-function: ``max_a pi(a|s) - min_a pi(a|s)`` (seed Sec. 3.3)."""
+    """Lin et al. (2017)'s c-function: ``max_a pi(a|s) - min_a pi(a|s)`` (the paper's Sec. 3.3)."""
     return float(np.max(probs) - np.min(probs))
 
 
 class StrategicTiming(Timing):
-    """Strategically-timed (Lin et al. 2017; seed Sec. 3.3): attack when ``c(s) > beta``.
+    """Strategically-timed (Lin et al. 2017; the paper's Sec. 3.3): attack when ``c(s) > beta``.
 
     ``beta`` is calibrated per team as the ``(1 - p)`` quantile of ``c`` over clean episodes
     (:meth:`calibrate`). Attacking moves the team off its clean state distribution, where ``c`` is
@@ -281,10 +281,10 @@ BUDGET_ROUNDINGS = ("expected", "round")
 class LearnedTiming(Timing):
     """A learned *when* under an attack budget: the attacker itself gates each step it is offered.
 
-    An extension beyond DESIGN.md §4's two timings (Bernoulli and Lin et al.'s c-threshold), for learned
+    An extension beyond the design's two timings (Bernoulli and Lin et al.'s c-threshold), for learned
     attackers only (``timing="learned"``): their policy outputs a gate before its action, and ``m`` is
     attacked where the gate is positive *and* the budget allows (Lin et al. 2017 time their attack by ``c``;
-    here the attacker learns when, as the seed paper's Sec. 3.3 asks of *strategic* timing). The budget fixes
+    here the attacker learns when, as the paper's Sec. 3.3 asks of *strategic* timing). The budget fixes
     (MPE) or bounds (SMAX) the realised rate:
 
     - fixed-length episodes (MPE: ``max_cycles`` steps, read from the env by :meth:`bind_env`, or
@@ -294,7 +294,7 @@ class LearnedTiming(Timing):
       ``frac(p * horizon)``, drawn at each reset from the timing's generator, so the expected realised rate
       is ``p`` itself, as a Bernoulli timing's (25% of 25 steps: 6 or 7 attacked steps, 6.25 on average);
       with ``"round"`` ``B = round(p * horizon)`` in every episode (6 of 25 steps: a realised 0.24; the
-      rule of the attackers trained before session 14, which keep it when loaded);
+      rule of attackers saved without a ``budget_rounding`` entry, which keep it when loaded);
     - otherwise (SMAX battles end when a side is dead): a running budget, an attack at ``m``'s ``t``-th step
       (from 0) only if ``attacked + 1 <= p * (t + 1) + slack`` (``slack`` 0 by default: the realised rate
       never exceeds ``p``; a slack lets early steps be attacked at the cost of up to ``slack / T`` more).

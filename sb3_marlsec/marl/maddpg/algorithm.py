@@ -29,7 +29,7 @@ import numpy as np
 import torch as th
 from pettingzoo.utils.env import ParallelEnv
 
-from sb3_marlsec.envs import make_env
+from sb3_marlsec.envs import make_env, resolve_env
 from sb3_marlsec.envs.state import world_state, world_state_dim
 from sb3_marlsec.marl.buffer import JointBatch, JointReplayBuffer
 from sb3_marlsec.marl.maddpg import checkpoint
@@ -53,17 +53,21 @@ from sb3_marlsec.teams.maddpg import MADDPGTeam
 class MADDPG:
     """MADDPG victim trainer, batched over agents.
 
-    :param env: an env name for :func:`~sb3_marlsec.envs.make_env` (continuous actions).
+    :param env: an env name for :func:`~sb3_marlsec.envs.make_env` (continuous actions), or an env it made.
     :param seed: seed of network initialisation, exploration noise, replay sampling and env episodes.
     :param env_kwargs: passed to ``make_env``.
     :param hyperparams: :class:`MADDPGConfig` fields.
     """
 
     def __init__(
-        self, env: str, seed: int = 0, *, env_kwargs: Mapping[str, Any] | None = None, **hyperparams: Any
+        self,
+        env: str | ParallelEnv,
+        seed: int = 0,
+        *,
+        env_kwargs: Mapping[str, Any] | None = None,
+        **hyperparams: Any,
     ) -> None:
-        self.env_name = env
-        self.env_kwargs = dict(env_kwargs or {})
+        self.env_name, self.env_kwargs = resolve_env(env, env_kwargs)
         self.seed = check_training_seed(seed)
         self.config = MADDPGConfig.from_dict(hyperparams)
         if self.config.matmul_precision == "medium" and not bf16_products_available():
