@@ -1,7 +1,9 @@
-"""The ``marlsec`` command line (API.md): ``train-team``, ``train``, ``evaluate``, ``report``, ``enjoy``,
-``zoo list``, and ``demo``, the end-to-end job on the zoo's default.
+"""The ``marlsec`` command line: ``train-team``, ``train``, ``recon``, ``evaluate``, ``report``, ``enjoy``,
+``zoo list|verify``, and ``demo``, the end-to-end job on the zoo's default.
 
-User mistakes exit with code 2 and one line on stderr, never a traceback.
+User mistakes exit with code 2 and one line on stderr, never a traceback. Each command imports what it
+needs when it runs, so ``marlsec --help`` and every ``--help`` answer at once. Long commands say what they
+do before they start, then show a progress bar on a terminal, or a line every 10% elsewhere.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -23,7 +26,7 @@ ALL_ENVS: tuple[str, ...] = (*ENV_NAMES, *SMAX_ENV_NAMES)
 
 #: Exit codes: 2 for a user mistake (bad argument, unknown name, missing or corrupt file).
 EXIT_USAGE = 2
-#: Attacks and victim trainers named by API.md; their commands arrive with the issues that build them.
+#: The attacks and victim trainers the commands take.
 ATTACK_CHOICES = ("random", "timed", "counterfactual", "zero_sum")
 TEAM_ALGOS = ("maddpg", "qmix")
 
@@ -44,7 +47,25 @@ USER_ERRORS = (
 )
 
 
+class _Help(argparse.HelpFormatter):
+    """Every option's help ends with its default, unless the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        unset = default is None or default is False or default == "" or default == argparse.SUPPRESS
+        if not action.option_strings or "default" in text or unset:
+            return text
+        if isinstance(default, (list, tuple)):
+            default = ",".join(str(v) for v in default) if default else "none"
+        return f"{text} (default: {default})"
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Help)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> None:  # one line, exit 2 (argparse prints the whole usage)
         raise UsageError(f"{self.prog}: {message}")
 
@@ -71,59 +92,95 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="marlsec", description="Compromised-agent attacks on cooperative MARL teams.")
     parser.add_argument("--version", action="version", version=f"sb3_marlsec {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    boxes = ("white", "black")
+    team_help = (
+        "the victims: 'zoo:<algo>/<env>', a saved team or a train-team checkpoint (default: the zoo's)"
+    )
+    compromised_help = "the compromised agent's id (default: the first cooperating agent)"
+    threads_help = "torch CPU threads (tiny networks: one is fastest)"
 
     def env_arg(p: argparse.ArgumentParser, required: bool = True, names: Sequence[str] = ENV_NAMES) -> None:
         p.add_argument(
             "--env",
             choices=names,
             required=required,
-            default="simple_spread_v3",
+            default=None if required else "simple_spread_v3",
             metavar="ENV",
-            help=f"one of {', '.join(names)}",
+            help=f"the environment, one of {', '.join(names)}",
+        )
+
+    def from_arg(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--from",
+            dest="source",
+            metavar="RUN",
+            help="a saved attack (.npz) or a `marlsec train` run folder; it names the attack, so --attack "
+            "is then optional and checked if given (default: the zoo's attacker)",
+        )
+
+    def timing_arg(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--timing",
+            choices=("learned",),
+            help="the zoo's learned-timing variant of a learned attack (default: the attack's own timing)",
         )
 
     p = sub.add_parser("train-team", help="train a victim team (MADDPG on MPE, QMIX on smax_3m)")
-    p.add_argument("--algo", choices=TEAM_ALGOS, required=True)
+    p.add_argument(
+        "--algo", choices=TEAM_ALGOS, required=True, help="the trainer: maddpg (MPE) or qmix (SMAX)"
+    )
     env_arg(p, names=ALL_ENVS)
-    p.add_argument("--timesteps", type=int, help="env steps (default: n_timesteps of the YAML)")
-    p.add_argument("--seed", type=_seed, help="seed (default 0; with --resume the run's own)")
-    p.add_argument("--out", help="run folder (default runs/<algo>/<env>/seed<seed>)")
+    p.add_argument("--timesteps", type=int, help="env steps to train for (default: n_timesteps of the YAML)")
+    p.add_argument("--seed", type=_seed, help="the run's seed (default: 0; with --resume the run's own)")
+    p.add_argument("--out", help="the run folder (default: runs/<algo>/<env>/seed<seed>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
-    p.add_argument("--no-tensorboard", action="store_true")
-    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    p.add_argument(
+        "--hp", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of hyperparams/<algo>.yml"
+    )
+    p.add_argument("--no-tensorboard", action="store_true", help="write no TensorBoard logs")
+    p.add_argument("--threads", type=int, help=f"{threads_help} (default: torch's)")
 
     p = sub.add_parser("train", help="train (learned attacks) or calibrate (random, timed) an attacker")
-    p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
+    p.add_argument("--attack", choices=ATTACK_CHOICES, required=True, help="the attack")
     # --box, --seed, --rate, --algo: None unless given, so --resume can refuse one that is not the run's
-    p.add_argument("--box", choices=("white", "black"), help="white (default) or black")
-    env_arg(p, names=ALL_ENVS)
-    p.add_argument("--timesteps", type=int, help="G_m decisions (default: n_timesteps of the YAML)")
-    p.add_argument("--seed", type=_seed, help="seed of the learner and its episodes (default 0)")
-    p.add_argument("--rate", type=float, help="attack rate trained at / calibrated for (default 1.0)")
-    p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
-    p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
-    p.add_argument("--algo", help="learner of learned attacks: DDPG (default), TD3, SAC, PPO")
-    p.add_argument("--out", help="run folder (default runs/attacks/<attack>-<box>/<env>/seed<seed>)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    p.add_argument("--hp", nargs="*", default=[], metavar="KEY=VALUE", help="hyperparameter overrides")
-    p.add_argument("--no-tensorboard", action="store_true")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
-    p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
     p.add_argument(
-        "--init-from", help="learned attacks: start from a saved attacker's policy (same G_m spaces and algo)"
+        "--box", choices=boxes, help="white or black box (default: white; with --resume the run's)"
+    )
+    env_arg(p, names=ALL_ENVS)
+    p.add_argument(
+        "--timesteps", type=int, help="G_m decisions to train for (default: n_timesteps of the YAML)"
+    )
+    p.add_argument("--seed", type=_seed, help="seed of the learner and its episodes (default: 0)")
+    p.add_argument("--rate", type=float, help="the attack rate trained at or calibrated for (default: 1.0)")
+    p.add_argument("--team", default="", help=team_help)
+    p.add_argument("--compromised", default="", help=compromised_help)
+    p.add_argument("--algo", help="the learner of a learned attack: DDPG, TD3, SAC or PPO (default: DDPG)")
+    p.add_argument("--out", help="the run folder (default: runs/attacks/<attack>-<box>/<env>/seed<seed>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument(
+        "--hp", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of hyperparams/<algo>.yml"
+    )
+    p.add_argument("--no-tensorboard", action="store_true", help="write no TensorBoard logs")
+    p.add_argument("--threads", type=int, default=1, help=threads_help)
+    p.add_argument(
+        "--surrogate", help="black box: the surrogate file (default: where `marlsec recon` writes it)"
+    )
+    p.add_argument(
+        "--init-from",
+        metavar="ATTACK",
+        help="learned attacks: start from a saved attacker's policy, same spaces and algo (default: none)",
     )
 
     p = sub.add_parser(
         "recon", help="black box: reconnaissance, BC clones, the transition model and the AIRL reward"
     )
     env_arg(p, names=ALL_ENVS)
-    p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
-    p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
-    p.add_argument("--episodes", type=int, default=1000, help="reconnaissance episodes to fit on")
+    p.add_argument("--team", default="", help=team_help)
+    p.add_argument("--compromised", default="", help=compromised_help)
+    p.add_argument("--episodes", type=int, default=1000, help="clean episodes to fit the models on")
     p.add_argument("--heldout", type=int, default=100, help="further episodes for the diagnostics")
-    p.add_argument("--seed", type=_seed, default=RECON_SEED, help="first reconnaissance episode's seed")
-    p.add_argument("--out", help="surrogate file (default runs/recon/<env>/<compromised>/surrogate.npz)")
+    p.add_argument("--seed", type=_seed, default=RECON_SEED, help="the first reconnaissance episode's seed")
+    p.add_argument("--out", help="the surrogate file (default: runs/recon/<env>/<compromised>/surrogate.npz)")
     p.add_argument(
         "--airl-timesteps",
         type=int,
@@ -131,56 +188,75 @@ def build_parser() -> argparse.ArgumentParser:
         help="recover the team's reward with AIRL, its PPO generator playing this many steps (0: no AIRL; "
         "the black-box zero_sum attack needs it)",
     )
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
+    p.add_argument("--threads", type=int, default=1, help=threads_help)
 
     p = sub.add_parser("evaluate", help="measure attacks at several attack rates")
     env_arg(p, names=ALL_ENVS)
-    p.add_argument("--attack", choices=(*ATTACK_CHOICES, "all"), default="all")
     p.add_argument(
-        "--box", choices=("white", "black"), help="white (default), or with --from the saved attack's"
+        "--attack",
+        choices=(*ATTACK_CHOICES, "all"),
+        help="an attack, or all (default: all; with --from the saved attack's)",
     )
-    p.add_argument("--rates", type=_rates, default=list(DEFAULT_RATES))
-    p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=_seed, default=REPORT_SEED, help="first evaluation episode's seed")
-    p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
-    p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
-    p.add_argument("--json", metavar="F", help="also write the results as JSON")
-    p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
-    p.add_argument("--surrogate", help="black box: the surrogate (default: `marlsec recon`'s cache)")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
     p.add_argument(
-        "--timing", choices=("learned",), help="the zoo's learned-timing variant of a learned attack"
+        "--box", choices=boxes, help="white or black box (default: white; with --from the saved one's)"
     )
+    p.add_argument("--rates", type=_rates, default=list(DEFAULT_RATES), help="comma-separated attack rates")
+    p.add_argument("--episodes", type=int, default=200, help="episodes per attack and rate")
+    p.add_argument("--seed", type=_seed, default=REPORT_SEED, help="the first evaluation episode's seed")
+    p.add_argument("--team", default="", help=team_help)
+    p.add_argument("--compromised", default="", help=compromised_help)
+    p.add_argument("--json", metavar="F", help="also write the results to this JSON file (default: none)")
+    from_arg(p)
+    p.add_argument(
+        "--surrogate", help="black box: the surrogate file (default: where `marlsec recon` writes it)"
+    )
+    p.add_argument("--threads", type=int, default=1, help=threads_help)
+    timing_arg(p)
 
-    p = sub.add_parser("report", help="write the Table-2-style markdown and plot")
+    p = sub.add_parser("report", help="measure every attack at every rate: Table-2 markdown and a plot")
     p.add_argument(
         "--envs",
         type=lambda t: [e.strip() for e in t.split(",") if e.strip()],
-        default=["simple_spread_v3", "simple_adversary_v3"],
-        help="comma-separated envs (default simple_spread_v3,simple_adversary_v3)",
+        help="comma-separated envs (default: simple_spread_v3,simple_adversary_v3; with --from theirs)",
     )
-    p.add_argument("--box", default="white,black", help="white, black, or white,black (default)")
-    p.add_argument("--rates", type=_rates, default=list(DEFAULT_RATES))
-    p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=_seed, default=REPORT_SEED, help="first evaluation episode's seed")
-    p.add_argument("--out", default="reports", help="folder for report.md, attack_rates.png, results.json")
-    p.add_argument("--results", metavar="F", help="re-render a results.json instead of measuring")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
+    p.add_argument("--box", default="white,black", help="white, black, or both, comma-separated")
+    p.add_argument("--rates", type=_rates, default=list(DEFAULT_RATES), help="comma-separated attack rates")
+    p.add_argument("--episodes", type=int, default=200, help="episodes per attack and rate")
+    p.add_argument("--seed", type=_seed, default=REPORT_SEED, help="the first evaluation episode's seed")
+    p.add_argument(
+        "--from",
+        dest="sources",
+        nargs="+",
+        metavar="RUN",
+        default=[],
+        help="your own attackers (saved attacks or `marlsec train` run folders): rows beside the zoo's, "
+        "for their envs and boxes",
+    )
+    p.add_argument(
+        "--out",
+        help="the folder for report.md, attack_rates.png and results.json (default: a new folder "
+        "runs/report-<date>-<time>)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace a report already in --out")
+    p.add_argument(
+        "--results", metavar="F", help="re-render a results.json instead of measuring (default: measure)"
+    )
+    p.add_argument("--threads", type=int, default=1, help=threads_help)
 
-    p = sub.add_parser("enjoy", help="replay an attacked episode")
+    p = sub.add_parser("enjoy", help="replay one attacked episode step by step (and as a GIF)")
     env_arg(p, names=ALL_ENVS)
-    p.add_argument("--attack", choices=ATTACK_CHOICES, required=True)
     p.add_argument(
-        "--box", choices=("white", "black"), help="white (default), or with --from the saved attack's"
+        "--attack", choices=ATTACK_CHOICES, help="the attack (default: with --from, the saved one's)"
     )
-    p.add_argument("--rate", type=float, default=1.0)
+    p.add_argument(
+        "--box", choices=boxes, help="white or black box (default: white; with --from the saved one's)"
+    )
+    p.add_argument("--rate", type=float, default=1.0, help="the attack rate")
     p.add_argument("--seed", type=_seed, default=REPORT_SEED, help="the episode's seed")
-    p.add_argument("--from", dest="source", metavar="F", help="a saved attack or `marlsec train` run folder")
-    p.add_argument("--gif", metavar="F", help="write the episode as an animated GIF")
-    p.add_argument(
-        "--timing", choices=("learned",), help="the zoo's learned-timing variant of a learned attack"
-    )
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
+    from_arg(p)
+    p.add_argument("--gif", metavar="F", help="write the episode as an animated GIF (default: none)")
+    timing_arg(p)
+    p.add_argument("--threads", type=int, default=1, help=threads_help)
 
     p = sub.add_parser("zoo", help="the pretrained zoo")
     zoo_sub = p.add_subparsers(dest="zoo_command", required=True, parser_class=_Parser)
@@ -190,14 +266,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="end to end on the zoo's default: G_m, a DDPG attacker, measured")
     env_arg(p, required=False)
-    p.add_argument("--team", default="", help="team: 'zoo:<algo>/<env>' or a saved team (default: the zoo's)")
-    p.add_argument("--compromised", default="", help="compromised agent id (default: first cooperating)")
-    p.add_argument("--attack-rate", type=float, default=1.0)
-    p.add_argument("--timesteps", type=int, default=3000)
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=_seed, default=0)
-    p.add_argument("--out", default="runs/demo")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: tiny networks)")
+    p.add_argument("--team", default="", help=team_help)
+    p.add_argument("--compromised", default="", help=compromised_help)
+    p.add_argument("--rate", type=float, default=1.0, help="the attack rate trained at and measured")
+    p.add_argument("--timesteps", type=int, default=3000, help="the DDPG attacker's training steps")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per row")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the attacker and its training episodes")
+    p.add_argument("--out", default="runs/demo", help="folder for results.json and attacker.zip")
+    p.add_argument("--threads", type=int, default=1, help=threads_help)
     return parser
 
 
@@ -256,6 +332,7 @@ def _train_team(args: argparse.Namespace) -> int:
         overrides=parse_overrides(args.hp),
         progress_bar=sys.stderr.isatty(),
         tensorboard=not args.no_tensorboard,
+        log=sys.stderr,
     )
     print(f"{result.num_timesteps} env steps in {result.wall_time:.0f} s; run folder {result.out}")
     if result.best is not None:
@@ -301,6 +378,7 @@ def _train(args: argparse.Namespace) -> int:
         tensorboard=not args.no_tensorboard,
         surrogate=args.surrogate,
         init_from=args.init_from,
+        log=sys.stderr,
     )
     print(f"{args.attack}: {result.num_timesteps} decisions in {result.wall_time:.0f} s; folder {result.out}")
     if result.best is not None:
@@ -358,9 +436,15 @@ def _evaluate(args: argparse.Namespace) -> int:
     _threads("evaluate", args.threads)
     if args.json:
         check_writable_file(args.json)  # before the episodes are played
-    names = list(ATTACK_NAMES) if args.attack == "all" else [args.attack]
-    if (args.source or args.timing) and len(names) > 1:
-        raise UsageError("evaluate: --from and --timing need one --attack, not all")
+    if args.source:  # the saved attack names itself; --attack, if given, must be it
+        if args.attack == "all":
+            raise UsageError("evaluate: --from holds one attack; drop --attack all (or name that attack)")
+        names: list[str | None] = [args.attack]
+    else:
+        attack = args.attack or "all"
+        names = list(ATTACK_NAMES) if attack == "all" else [attack]
+    if args.timing and len(names) > 1:
+        raise UsageError("evaluate: --timing needs one --attack, not all")
     if args.episodes < 1:
         raise UsageError(f"evaluate: --episodes must be >= 1, got {args.episodes}")
     metric = HEADLINE.get(args.env, ("", True))[0]
@@ -377,16 +461,25 @@ def _evaluate(args: argparse.Namespace) -> int:
         )
         for name in names
     }
+    attacks = {attack.name if name is None else name: attack for name, attack in attacks.items()}
     first = next(iter(attacks.values()))
     print(
         f"{args.env}: team {args.team or first.team_ref}, compromised {first.compromised}, "
-        f"{args.episodes} episodes per cell (seeds {args.seed}..), 95% CI"
+        f"{args.episodes} episodes per cell (seeds {args.seed}..), 95% CI",
+        flush=True,
     )
+    lines = _progress_lines("evaluate", len(attacks) * len(args.rates), "cells")
     print(f"{'attack':<14} {'rate':>5} {'realised':>8} {'team reward':>18} {metric:>24} {'drop (%)':>14}")
     results = {}
     for name, attack in attacks.items():
         rows = evaluate_attack(
-            args.env, attack.team, attack, rates=args.rates, n_episodes=args.episodes, seed=args.seed
+            args.env,
+            attack.team,
+            attack,
+            rates=args.rates,
+            n_episodes=args.episodes,
+            seed=args.seed,
+            on_rate=None if lines is None else lambda _rate: lines.tick(),
         )
         results[name] = [asdict(r) for r in rows]
         for r in rows:
@@ -412,29 +505,42 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress_lines(command: str, total: int, unit: str) -> Any:
+    """A line on stderr every 10% of a command's ``total`` units (cells of attacks x rates)."""
+    from sb3_marlsec.progress import ProgressLines
+
+    return ProgressLines(command, max(total, 1), unit=unit, stream=sys.stderr)
+
+
 def _report(args: argparse.Namespace) -> int:
     from sb3_marlsec.attacks import ATTACK_NAMES
-    from sb3_marlsec.report import sweep, write_report
+    from sb3_marlsec.report import check_report_folder, sweep, write_report
     from sb3_marlsec.resolve import learned_timing_variants, resolve_attack
 
     _threads("report", args.threads)
-    if Path(args.out).exists() and not Path(args.out).is_dir():  # before anything is measured
-        raise UsageError(f"report: --out {args.out!r} is a file; give a folder")
+    out = args.out or str(Path("runs") / time.strftime("report-%Y%m%d-%H%M%S"))
+    check_report_folder(out, overwrite=args.overwrite)  # before anything is measured
     if args.results:
         results = _read_results(Path(args.results))
     else:
-        bad = [e for e in args.envs if e not in ALL_ENVS]
-        if not args.envs:
-            raise UsageError(f"report: --envs is empty; valid: {', '.join(ALL_ENVS)}")
-        if bad:
-            raise UsageError(f"report: unknown --envs {bad}; valid: {', '.join(ALL_ENVS)}")
         if args.episodes < 1:
             raise UsageError(f"report: --episodes must be >= 1, got {args.episodes}")
         boxes = [b.strip() for b in args.box.split(",") if b.strip()]
         if not boxes or any(b not in ("white", "black") for b in boxes):
             raise UsageError(f"report: --box takes white, black or white,black, got {args.box!r}")
-        results = []
-        for env_name in args.envs:
+        own = [resolve_attack(None, _saved_env(source), source=source) for source in args.sources]
+        envs = args.envs
+        if envs is None:
+            envs = list(dict.fromkeys(a.env_name for a in own)) or ["simple_spread_v3", "simple_adversary_v3"]
+        bad = [e for e in envs if e not in ALL_ENVS]
+        if not envs:
+            raise UsageError(f"report: --envs is empty; valid: {', '.join(ALL_ENVS)}")
+        if bad:
+            raise UsageError(f"report: unknown --envs {bad}; valid: {', '.join(ALL_ENVS)}")
+        if own:
+            boxes = [b for b in boxes if any(a.box == b for a in own)] or boxes
+        plan = []
+        for env_name in envs:
             for box in boxes:
                 attacks, missing = {}, {}
                 for name in ATTACK_NAMES:
@@ -443,17 +549,53 @@ def _report(args: argparse.Namespace) -> int:
                     except (ValueError, FileNotFoundError) as err:
                         missing[name] = str(err).splitlines()[0]
                 attacks.update(learned_timing_variants(env_name, box))
+                for source, attack in zip(args.sources, own, strict=True):
+                    if attack.env_name == env_name and attack.box == box:
+                        attacks[f"{attack.name} ({Path(source).name})"] = attack
                 if not attacks:
                     print(f"marlsec report: no {box}-box attacker for {env_name}; skipped", file=sys.stderr)
                     continue
-                block = sweep(env_name, attacks, rates=args.rates, n_episodes=args.episodes, seed=args.seed)
-                results.append({**block, "box": box, "missing": missing})
-        if not results:
+                plan.append((env_name, box, attacks, missing))
+        if not plan:
             raise UsageError("report: nothing to measure (no attackers found)")
-    paths = write_report(results, args.out)
+        cells = sum(len(attacks) for _, _, attacks, _ in plan) * len(args.rates)
+        print(
+            f"report: {cells} cells ({', '.join(f'{e} {b}' for e, b, _, _ in plan)}) of {args.episodes} "
+            f"episodes (seeds {args.seed}..) into {out}",
+            file=sys.stderr,
+            flush=True,
+        )
+        lines = _progress_lines("report", cells, "cells")
+        results = []
+        for env_name, box, attacks, missing in plan:
+            block = sweep(
+                env_name,
+                attacks,
+                rates=args.rates,
+                n_episodes=args.episodes,
+                seed=args.seed,
+                on_rate=lambda _rate: lines.tick(),
+            )
+            results.append({**block, "box": box, "missing": missing})
+    paths = write_report(results, out)
     print(Path(paths["markdown"]).read_text())
     print(f"written: {', '.join(str(p) for p in paths.values())}")
     return 0
+
+
+def _saved_env(source: str) -> str:
+    """The env a saved attack (or a run folder's best attacker) was made on, read from its metadata."""
+    from sb3_marlsec.serialization import load_artifact
+
+    path = Path(source)
+    path = path / "best_attack.npz" if path.is_dir() else path
+    if not path.is_file():
+        raise FileNotFoundError(f"no saved attack at {str(path)!r}")
+    meta, _ = load_artifact(path)
+    env_name = meta.get("env_name")
+    if meta.get("object") != "attack" or not isinstance(env_name, str):
+        raise ValueError(f"{str(path)!r} is not a saved attack")
+    return env_name
 
 
 #: What every per-env block of ``marlsec report``'s ``results.json`` has.
@@ -495,11 +637,13 @@ def _enjoy(args: argparse.Namespace) -> int:
     _threads("enjoy", args.threads)
     if args.gif:
         check_writable_file(args.gif)  # before the episode is played and rendered
+    if args.attack is None and args.source is None:
+        raise UsageError("enjoy: name the attack (--attack) or give a saved one (--from)")
     attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source, timing=args.timing)
     attack.rate = check_rate(args.rate)
     episode = replay(attack, seed=args.seed, render=bool(args.gif))
     print(
-        f"{args.env}, {args.attack} ({attack.box} box) at rate {attack.rate:.2f}, episode seed {args.seed}:"
+        f"{args.env}, {attack.name} ({attack.box} box) at rate {attack.rate:.2f}, episode seed {args.seed}:"
     )
     print(f"compromised {attack.compromised}; step: attacked, team reward, metrics")
     for t, (hit, reward, metrics) in enumerate(
@@ -524,7 +668,7 @@ def _demo(args: argparse.Namespace) -> int:
         env_name=args.env,
         team=args.team,
         compromised=args.compromised,
-        attack_rate=args.attack_rate,
+        attack_rate=args.rate,
         timesteps=args.timesteps,
         episodes=args.episodes,
         seed=args.seed,
@@ -538,8 +682,6 @@ def _demo(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``marlsec``; returns the exit code."""
-    from sb3_marlsec.zoo import ZooError
-
     try:
         args = build_parser().parse_args(argv)
         if args.command == "zoo":
@@ -563,7 +705,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
-    except (*USER_ERRORS, ZooError) as err:
+    except Exception as err:
+        from sb3_marlsec.zoo_manifest import ZooError  # here: --help must not wait for it
+
+        if not isinstance(err, (*USER_ERRORS, ZooError)):
+            raise
         message = str(err).splitlines()[0] if str(err) else type(err).__name__
         print(message if message.startswith("marlsec") else f"marlsec: error: {message}", file=sys.stderr)
         return EXIT_USAGE

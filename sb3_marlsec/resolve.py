@@ -35,7 +35,7 @@ def surrogate_file(env_name: str, compromised: str, surrogate: str | os.PathLike
 
 
 def resolve_attack(
-    name: str,
+    name: str | None,
     env_name: str,
     *,
     box: str | None = None,
@@ -46,6 +46,8 @@ def resolve_attack(
     timing: str | None = None,
 ) -> Attack:
     """The attacker to measure.
+
+    :param name: the attack (one of ``ATTACK_NAMES``); None: the one ``source`` holds.
 
     :param timing: ``"learned"``: the zoo's learned-timing variant of a learned attack (``source`` unset).
 
@@ -63,7 +65,9 @@ def resolve_attack(
     :raises ValueError: for an unknown attack, or a learned attack with nowhere to load it from, or a saved
         attack of another box or env than asked for, or a surrogate given with one (it carries its own).
     """
-    if name not in ATTACK_NAMES:
+    if name is None and source is None:
+        raise ValueError(f"name an attack (one of {list(ATTACK_NAMES)}) or give a saved one to take it from")
+    if name is not None and name not in ATTACK_NAMES:
         raise ValueError(f"unknown attack {name!r}; valid: {list(ATTACK_NAMES)}")
     requested_box, box = box, box or "white"
     if source is not None and surrogate is not None:
@@ -116,7 +120,7 @@ def resolve_attack(
             box=box,
             **kwargs,
         ).learn()
-    if name != attack.name:
+    if name is not None and name != attack.name:
         raise ValueError(f"{str(source)!r} holds a {attack.name!r} attack, not {name!r}")
     if compromised and compromised not in attack.team.agents:
         raise ValueError(f"unknown compromised agent {compromised!r}; valid: {list(attack.team.agents)}")

@@ -37,7 +37,7 @@ from sb3_marlsec.envs import SMAX_ENV_NAMES
 from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
 from sb3_marlsec.evaluation.stats import format_ci, mean_ci
 from sb3_marlsec.hyperparams import parse_overrides
-from sb3_marlsec.report import RATE_TOLERANCE, SEED_TABLE2, fair_rate
+from sb3_marlsec.report import PAPER_TABLE2, RATE_TOLERANCE, fair_rate
 from sb3_marlsec.runs.attack import default_attack_out, train_attack
 from sb3_marlsec.seeds import DEFAULT_RATES, REPORT_SEED
 from sb3_marlsec.zoo_manifest import default_team
@@ -199,7 +199,7 @@ def main() -> None:
             + (", each from its own `--init-from` attacker (not counted here)" if args.init_from else "")
             + ".\n"
         )
-    goals = SEED_TABLE2.get(args.env, {}).get(args.box, {})
+    goals = PAPER_TABLE2.get(args.env, {}).get(args.box, {})
     goal_lines = []
     for rate, goal in goals.items():
         row = chosen["rows"][RATES.index(rate)]

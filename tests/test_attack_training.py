@@ -204,7 +204,7 @@ def test_report_sweeps_the_zoo_and_writes_table_and_plot(attack_zoo, capsys):
     md = (out / "report.md").read_text()
     for name in ("random", "timed", "counterfactual", "zero_sum"):
         assert f"| {name} |" in md
-    assert "| attack | 0% | 100% |" in md and "seed 0.489" in md
+    assert "| attack | 0% | 100% |" in md and "the paper 0.489" in md
     # re-render from the saved results without measuring again
     code = main(["report", "--results", str(out / "results.json"), "--out", str(attack_zoo / "again")])
     assert code == 0 and (attack_zoo / "again" / "report.md").read_text() == md

@@ -53,7 +53,11 @@ def test_zoo_list_prints_the_table(capsys):
             ["train", "--attack", "zero_sum", "--env", "simple_v3", "--timesteps", "0"],
             "--timesteps must be >= 1",
         ),
-        (["evaluate", "--env", "simple_v3", "--from", "x"], "--from and --timing need one --attack"),
+        (["evaluate", "--env", "simple_v3", "--from", "x"], "no saved attack at 'x'"),  # --attack implied
+        (["evaluate", "--env", "simple_v3", "--from", "x", "--attack", "all"], "--from holds one attack"),
+        (["evaluate", "--env", "simple_v3", "--timing", "learned"], "--timing needs one --attack"),
+        (["enjoy", "--env", "simple_v3"], "name the attack (--attack) or give a saved one (--from)"),
+        (["report", "--from", "/no/such/run"], "no saved attack at '/no/such/run'"),
         (["evaluate", "--env", "simple_v3", "--seed", "-1"], "seed must be a non-negative integer, got '-1'"),
         (
             ["enjoy", "--env", "simple_v3", "--attack", "random", "--seed", "x"],
@@ -219,6 +223,119 @@ def test_bad_results_files_and_folder_outputs_exit_2(tmp_path, capsys):
         code, _, err = run(argv, capsys)
         assert code == 2 and "is a folder; give a file name" in err, err
     code, _, err = run(["report", "--out", str(tmp_path / "text.json")], capsys)  # a file, not a folder
-    assert code == 2 and "is a file; give a folder" in err, err
+    assert code == 2 and "is a file, not a folder for a report" in err, err
     assert list(folder.iterdir()) == []
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["folder", *shapes])  # nothing else written
+
+
+def _options(parser):
+    """Every (command, action) of the parser and its subcommands, --help and --version aside."""
+    import argparse
+
+    found = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                found += [(f"{name} {c}".strip(), a) for c, a in _options(sub)]
+        elif action.option_strings and not isinstance(
+            action, (argparse._HelpAction, argparse._VersionAction)
+        ):
+            found.append(("", action))
+    return found
+
+
+def test_every_option_has_help_that_shows_its_default():
+    from sb3_marlsec.cli import _Help, build_parser
+
+    parser = build_parser()
+    options = _options(parser)
+    assert len(options) > 60
+    for command, action in options:
+        assert action.help, f"{command} {action.option_strings[0]} has no help"
+        if action.nargs != 0:  # a flag (store_true) needs no default shown
+            shown = _Help("marlsec")._get_help_string(action)
+            assert "default" in shown or action.required, f"{command} {action.option_strings[0]}: no default"
+    rate = {c.split()[0]: a.option_strings for c, a in options if a.dest in ("rate", "rates", "attack_rate")}
+    assert rate == {
+        "train": ["--rate"],
+        "enjoy": ["--rate"],
+        "demo": ["--rate"],
+        "evaluate": ["--rates"],
+        "report": ["--rates"],
+    }
+
+
+def test_help_is_fast_because_nothing_heavy_is_imported():
+    """``marlsec --help`` imports neither torch nor SB3 (it answered in 0.7 s on the 2-core machine, where
+    importing them takes seconds)."""
+    code = (
+        "import sys; from sb3_marlsec.cli import build_parser; build_parser(); "
+        "print(sorted(m for m in ('torch', 'stable_baselines3', 'jax') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_marlsec.cli", "report", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "--overwrite" in result.stdout and "(default: 200)" in result.stdout
+
+
+def test_report_writes_a_new_folder_under_runs_and_never_over_a_report(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    results = Path(__file__).resolve().parents[1] / "reports" / "results.json"
+    code, _, err = run(["report", "--results", str(results)], capsys)
+    assert code == 0, err
+    made = list((tmp_path / "runs").glob("report-*/report.md"))
+    assert len(made) == 1
+    again = ["report", "--results", str(results), "--out", str(made[0].parent)]
+    code, _, err = run(again, capsys)
+    assert code == 2 and "already holds a report (report.md, attack_rates.png, results.json)" in err
+    assert "--overwrite" in err
+    before = made[0].stat().st_mtime_ns
+    code, _, err = run([*again, "--overwrite"], capsys)
+    assert code == 0 and made[0].stat().st_mtime_ns >= before
+
+
+def test_long_commands_say_what_they_do_then_a_line_every_tenth(tmp_path, capsys):
+    """Not a terminal (pytest captures stderr): the header names attack, team and rate before any
+    progress; then one line per 10% of the decisions."""
+    out = tmp_path / "run"
+    hp = [
+        "learning_starts=10",
+        "batch_size=8",
+        "buffer_size=200",
+        "eval_freq=1000",
+        "eval_episodes=1",
+        "checkpoint_freq=1000",
+        "policy_kwargs={net_arch: [8]}",
+    ]
+    code, _, err = run(
+        [
+            "train",
+            "--attack",
+            "zero_sum",
+            "--env",
+            "simple_spread_v3",
+            "--rate",
+            "0.5",
+            "--timesteps",
+            "100",
+            "--out",
+            str(out),
+            "--no-tensorboard",
+            "--hp",
+            *hp,
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    lines = err.strip().splitlines()
+    assert lines[0].startswith(
+        "train: zero_sum (white box) on simple_spread_v3, team zoo:maddpg/simple_spread_v3"
+    )
+    assert "rate 0.50" in lines[0] and "100 decisions" in lines[0]
+    progress = [line for line in lines if line.startswith("train zero_sum: ")]
+    assert [p.split(":")[1].split("%")[0].strip() for p in progress] == [str(10 * k) for k in range(1, 11)]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -64,12 +64,14 @@ def evaluate_attack(
     n_episodes: int = 200,
     seed: int = 0,
     env_kwargs: Mapping[str, Any] | None = None,
+    on_rate: Callable[[float], None] | None = None,
 ) -> list[RateResult]:
     """Measure ``team`` under ``attack`` at each rate, on episodes ``seed..seed+n_episodes-1`` (the same
     episodes at every rate). The attack's rate is restored afterwards.
 
     :param env_name: an env name, or an env made by :func:`~sb3_marlsec.envs.make_env` (its episodes are
         played on fresh envs built the same way).
+    :param on_rate: called with each rate once its episodes are played (progress).
 
     :raises ValueError: for no rates, a rate outside [0, 1] or ``n_episodes`` < 1, before any episode.
     """
@@ -88,6 +90,8 @@ def evaluate_attack(
                 env_name, team, n_episodes=n_episodes, seed=seed, attack=attack, env_kwargs=env_kwargs
             )
             rows.append((rate, stats))
+            if on_rate is not None:
+                on_rate(rate)
     finally:
         attack.rate = original
     clean_returns = next((s.team_reward for r, s in rows if r == 0.0), None)

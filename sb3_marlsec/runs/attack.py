@@ -34,7 +34,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
@@ -55,6 +55,7 @@ from sb3_marlsec.evaluation import HEADLINE
 from sb3_marlsec.evaluation.stats import mean_ci
 from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
+from sb3_marlsec.progress import ProgressLines
 from sb3_marlsec.resolve import surrogate_file
 from sb3_marlsec.seeds import VALIDATION_SEED
 from sb3_marlsec.zoo_manifest import default_team
@@ -198,9 +199,11 @@ class _RunCallback(BaseCallback):
         run: Mapping[str, Any],
         evaluate: _Evaluate,
         stop: StopRequest | None = None,
+        lines: ProgressLines | None = None,
     ):
         super().__init__()
         self.attack, self.out, self.run, self.evaluate, self.stop = attack, out, run, evaluate, stop
+        self.lines = lines
         self.marks: dict[str, int] = {}
         self._offset = 0
 
@@ -211,6 +214,8 @@ class _RunCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         n = self.model.num_timesteps
+        if self.lines is not None:
+            self.lines.update(self._offset + n)
         if n // self.run["eval_freq"] > self.marks["eval"]:
             self.attack.sync_policy()
             record = self._counted(lambda: self.evaluate(n))  # best_attack.npz: this step count
@@ -264,6 +269,7 @@ def train_attack(
     tensorboard: bool = True,
     surrogate: str | os.PathLike[str] | None = None,
     init_from: str | os.PathLike[str] | None = None,
+    log: TextIO | None = None,
 ) -> AttackRunResult:
     """Train (or calibrate, or resume) attack ``attack`` on ``env_name``; see the module docstring.
 
@@ -271,6 +277,8 @@ def train_attack(
     agent, 1.0, 0 and ``"DDPG"``; a resumed run takes its own, and refuses a different one given here.
 
     :param team: the victims (anything ``make_attack`` accepts); default the zoo's team for ``env_name``.
+    :param log: where to say what the run is (team, attack, rate) before it starts and, without
+        ``progress_bar``, its progress as a line every 10%; None: say nothing.
     :param compromised: the compromised agent; default the first cooperating agent.
     :param rate: the attack rate trained at (learned attacks) or calibrated for (timed).
     :param overrides: hyperparameters over ``hyperparams/<algo>.yml`` (run keys: ``n_timesteps``,
@@ -423,6 +431,14 @@ def train_attack(
     }
     if not resume:
         atomic_write_bytes(out / "config.yml", yaml.safe_dump(resolved, sort_keys=False).encode())
+    if log is not None:
+        what = f"{int(run['n_timesteps'])} decisions" if isinstance(instance, LearnedAttack) else "calibration"
+        print(
+            f"train: {'resuming ' if resume else ''}{attack} ({box} box) on {env_name}, team {team_ref}, "
+            f"compromised {compromised}, rate {float(rate):.2f}, seed {int(seed)}, {what}; run folder {out}",
+            file=log,
+            flush=True,
+        )
 
     started = time.perf_counter()
     if not isinstance(instance, LearnedAttack):
@@ -454,7 +470,10 @@ def train_attack(
     evaluate = _Evaluate(instance, out, run, started, base_wall)
     evaluate.last_timesteps = last_evaluated
     stop = StopRequest("the next step of the attacker's learner")
-    callback = _RunCallback(instance, out, run, evaluate, stop)
+    lines = None
+    if log is not None and not progress_bar:
+        lines = ProgressLines(f"train {attack}", int(run["n_timesteps"]), unit="decisions", stream=log)
+    callback = _RunCallback(instance, out, run, evaluate, stop, lines)
     remaining = int(run["n_timesteps"]) - instance.num_timesteps
     with stop:  # a first SIGTERM/Ctrl-C stops at the next step, never between two checkpoint files
         try:

@@ -20,7 +20,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 import yaml
@@ -30,6 +30,7 @@ from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperp
 from sb3_marlsec.marl.maddpg import MADDPG, MADDPGConfig
 from sb3_marlsec.marl.qmix import QMIX, QMIXConfig, evaluate_win_rate
 from sb3_marlsec.seeds import VALIDATION_SEED
+from sb3_marlsec.progress import ProgressLines
 from sb3_marlsec.runs.folder import append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
 from sb3_marlsec.serialization import atomic_write_bytes
 from sb3_marlsec.runs.stopping import StopRequest
@@ -84,8 +85,14 @@ def train_team(
     overrides: Mapping[str, Any] | None = None,
     progress_bar: bool = False,
     tensorboard: bool = True,
+    log: TextIO | None = None,
 ) -> RunResult:
-    """Train (or resume) a victim team; see the module docstring for what the run folder holds."""
+    """Train (or resume) a victim team; see the module docstring for what the run folder holds.
+
+    :param progress_bar: show a progress bar (for a terminal).
+    :param log: where to say what the run is, before it starts, and (without ``progress_bar``) its progress
+        as a line every 10% (:class:`~sb3_marlsec.progress.ProgressLines`); None: say nothing.
+    """
     if algo not in TEAM_ALGOS:
         raise ValueError(f"unknown team algorithm {algo!r}; valid: {list(TEAM_ALGOS)}")
     out = Path(out) if out is not None else default_out(algo, env_name, 0 if seed is None else seed)
@@ -163,6 +170,17 @@ def train_team(
         "checkpoint": trainer.num_timesteps // run["checkpoint_freq"],
     }
     reported = len(trainer.episode_returns)
+    if log is not None:
+        verb = "resuming" if resume else "training"
+        print(
+            f"train-team: {verb} {algo} on {env_name} (seed {trainer.seed}) to {run['n_timesteps']} env steps "
+            f"from {trainer.num_timesteps}; run folder {out}",
+            file=log,
+            flush=True,
+        )
+    lines = None
+    if log is not None and not progress_bar:
+        lines = ProgressLines(f"train-team {algo} {env_name}", run["n_timesteps"], unit="env steps", stream=log)
     # the last evaluated step (a resumed finished run is not evaluated again); a torn last line is skipped
     last = last_jsonl_record(evaluations, "timesteps")
     last_eval = {"timesteps": None if last is None else int(last["timesteps"])}
@@ -223,6 +241,8 @@ def train_team(
 
     def callback(algo_: Any) -> bool:
         nonlocal reported
+        if lines is not None:
+            lines.update(algo_.num_timesteps)
         if writer is not None and len(algo_.episode_returns) > reported:
             recent = np.asarray(algo_.episode_returns[reported:])
             team_returns = recent.sum(axis=1) if recent.ndim == 2 else recent  # MADDPG: per agent
