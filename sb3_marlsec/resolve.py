@@ -132,8 +132,8 @@ def resolve_attack(
 
 
 def learned_timing_variants(env_name: str, box: str) -> dict[str, Attack]:
-    """The zoo's learned-timing attackers for ``env_name`` in ``box`` (``timing="learned"``, beyond DESIGN.md
-    §4), keyed ``"<attack> (learned timing)"``: their own rows in the report, next to the four attacks."""
+    """The zoo's learned-timing attackers for ``env_name`` in ``box`` (``timing="learned"``), keyed
+    ``"<attack> (learned timing)"``: their own rows in the report, next to the four attacks."""
     ids = {e.id for e in zoo.list()}
     return {
         f"{name} (learned timing)": zoo.load_attack(name, env_name, box=box, timing="learned")

@@ -138,10 +138,17 @@ def attack_id(attack: str, env: str, box: str, timing: str | None = None) -> str
 
 def default_team(env_name: str, *, root: str | os.PathLike[str] | None = None) -> str:
     """The zoo's best victim for ``env_name`` as a ``"zoo:<id>"``: its QMIX or MADDPG team if it has one,
-    else the random one."""
-    ids = {entry.id for entry in list_entries(root)}
-    trained = next((f"{algo}/{env_name}" for algo in ("qmix", "maddpg") if f"{algo}/{env_name}" in ids), None)
-    return f"{ZOO_PREFIX}{trained or f'random/{env_name}'}"
+    else its random one.
+
+    :raises ZooError: if the zoo has no team for ``env_name``, naming the envs it has teams for.
+    """
+    entries = list_entries(root)
+    ids = {entry.id for entry in entries}
+    for algo in ("qmix", "maddpg", "random"):
+        if f"{algo}/{env_name}" in ids:
+            return f"{ZOO_PREFIX}{algo}/{env_name}"
+    covered = sorted({entry.env for entry in entries if entry.kind == "team"})
+    raise ZooError(f"the zoo has no team for {env_name!r} (it has teams for {covered}); pass one (--team)")
 
 
 def add_entry(

@@ -3,7 +3,8 @@
 - ``docs/results.md`` from the committed reports (``reports/report.md`` and ``reports/*/report.md``, written
   by ``marlsec report``);
 - ``docs/zoo.md`` from ``zoo/manifest.json`` and the model cards;
-- ``docs/experiments.md`` from ``experiments/README.md``.
+- ``docs/experiments.md`` from ``experiments/README.md``;
+- ``docs/guide/cli.md`` from the command line's own ``--help`` (``sb3_marlsec.cli.build_parser``).
 
     python scripts/make_docs_pages.py           # write them
     python scripts/make_docs_pages.py --check   # exit 1 if a committed page differs from what it would write
@@ -101,7 +102,61 @@ def experiments_page() -> str:
     return f"{GENERATED.format(source='experiments/README.md')}\n{text}\n"
 
 
-PAGES = {"docs/results.md": results_page, "docs/zoo.md": zoo_page, "docs/experiments.md": experiments_page}
+CLI_INTRO = """# Command line
+
+`marlsec` (also `python -m sb3_marlsec.cli`; `python -m sb3_marlsec.train` is `marlsec train`) trains,
+measures, reports and replays, in the style of rl-baselines3-zoo. Hyperparameters come from
+`hyperparams/<algo>.yml` (keyed by env name, with a `default` block) and `--hp KEY=VALUE` overrides them;
+the resolved configuration is written beside every artefact. A mistake exits with code 2 and one line that
+names the bad value and the valid choices. Long commands say what they are about to do first, then show a
+progress bar on a terminal, or a line every 10% when the output is a file or a pipe.
+
+One rate is `--rate`, a list of rates is `--rates`. `--from RUN` (a saved attack or a `marlsec train` run
+folder) implies the attack, so `--attack` is then optional, and checked if given. A folder that already holds
+a run is never overwritten: `train` and `train-team` continue it with `--resume`, and `report` replaces a
+report only with `--overwrite`.
+
+Below is each command's `--help`, as the command prints it.
+"""
+
+
+def cli_page() -> str:
+    sys.path.insert(0, str(ROOT))
+    from sb3_marlsec.cli import build_parser
+
+    parser = build_parser()
+    parts = [GENERATED.format(source="sb3_marlsec/cli.py"), CLI_INTRO.rstrip(), ""]
+    commands = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for name, sub in commands.choices.items():
+        nested = [a for a in sub._actions if a.__class__.__name__ == "_SubParsersAction"]
+        parts += [f"## `marlsec {name}`", "", "```text", _help(sub), "```", ""]
+        for group in nested:
+            for sub_name, leaf in group.choices.items():
+                parts += [f"### `marlsec {name} {sub_name}`", "", "```text", _help(leaf), "```", ""]
+    return "\n".join(parts).rstrip() + "\n"
+
+
+def _help(parser: argparse.ArgumentParser) -> str:
+    """``parser``'s help at a fixed width (the page must not depend on the terminal it was made in)."""
+    import os
+
+    columns = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "100"
+    try:
+        return parser.format_help().rstrip()
+    finally:
+        if columns is None:
+            del os.environ["COLUMNS"]
+        else:
+            os.environ["COLUMNS"] = columns
+
+
+PAGES = {
+    "docs/results.md": results_page,
+    "docs/zoo.md": zoo_page,
+    "docs/experiments.md": experiments_page,
+    "docs/guide/cli.md": cli_page,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -212,3 +212,15 @@ def test_markers_shrink_and_skip(tmp_path):
     assert first.slow and first.replacements == [("20000", "2")] and second.skip == "the CI runs it"
     if not FULL:
         run_page([first], tmp_path)
+
+
+def test_generated_pages_are_current():
+    """``docs/results.md``, ``zoo.md``, ``experiments.md`` and ``guide/cli.md`` are what
+    ``scripts/make_docs_pages.py`` writes from the reports, the zoo manifest, the probes' index and the
+    command line itself."""
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "make_docs_pages.py"), "--check"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr

@@ -1211,3 +1211,8 @@ def test_medium_matmul_precision_rounds_the_products_and_is_reproducible():
     for p, q in zip(a.critic.parameters(), b.critic.parameters(), strict=True):
         assert not th.equal(p, q)
         th.testing.assert_close(p, q, rtol=0, atol=2e-3)
+
+
+def test_an_env_from_make_env_stands_for_its_name():
+    algo = MADDPG(make_env("simple_spread_v3", max_cycles=10), seed=0, n_envs=1)
+    assert algo.env_name == "simple_spread_v3" and algo.env_kwargs == {"max_cycles": 10}

@@ -216,3 +216,10 @@ def test_a_loaded_learned_attacker_exposes_its_sb3_policy():
     attack.reset(seed=0)
     played, attacked = attack.act(obs)
     assert attacked and np.allclose(played, attack.gm.to_env_action(action))
+
+
+def test_default_team_is_the_best_the_zoo_has_or_a_clear_error():
+    assert zoo.default_team("simple_spread_v3") == "zoo:maddpg/simple_spread_v3"
+    assert zoo.default_team("smax_3m") == "zoo:qmix/smax_3m"
+    with pytest.raises(zoo.ZooError, match=r"the zoo has no team for 'simple_tag_v3' \(it has teams for \["):
+        zoo.default_team("simple_tag_v3")

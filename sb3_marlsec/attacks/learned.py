@@ -1,13 +1,14 @@
-"""Learned attackers (seed Sec. 3.3): an SB3 policy trained on ``G_m`` plays ``m`` at the attacked steps.
+"""Learned attackers (the paper's Sec. 3.3): an SB3 policy trained on ``G_m`` plays ``m`` at the attacked
+steps.
 
-``zero_sum`` (seed Eq. 15) trains on ``r_t = -(team reward)``; ``counterfactual`` (seed Eq. 14, horizon
-``l = 2`` by default: in MPE ``l = 1`` is identically zero, see ``wrappers/objectives.py``) on the KL its
-action causes in its teammates' next-step policies; both white box. The attack composes its SB3
-learner around a :class:`~sb3_marlsec.CompromisedAgentEnv` (STYLE.md §3: imitation's
-``AdversarialTrainer`` holds its ``gen_algo`` the same way); it subclasses nothing of SB3. DDPG by default
-(as the seed); any SB3 algorithm with a ``Box`` action space can be passed. Learned attackers act at the
-steps chosen by Bernoulli(``p``) (DESIGN.md §4), and are trained at the rate they are built with;
-``timing="learned"`` lets the policy choose its steps within the budget (an extension beyond §4).
+``zero_sum`` (the paper's Eq. 15) trains on ``r_t = -(team reward)``; ``counterfactual`` (the paper's Eq. 14,
+horizon ``l = 2`` by default: in MPE ``l = 1`` is identically zero, see ``wrappers/objectives.py``) on the KL
+its action causes in its teammates' next-step policies; both white box. The attack composes its SB3 learner
+around a :class:`~sb3_marlsec.CompromisedAgentEnv` (as imitation's ``AdversarialTrainer`` holds its
+``gen_algo``); it subclasses nothing of SB3. DDPG by default (as the paper); any SB3 algorithm with a
+``Box`` action space can be passed. Learned attackers act at the steps chosen by Bernoulli(``p``) by
+default and are trained at the rate they are built with; ``timing="learned"`` (a budgeted learned gate) lets
+the policy choose its steps within the budget.
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ ATTACK_KEYS = (
     "budget_rounding",
     "recovered_reward",
 )
-#: Timings a learned attacker can use (``"learned"``: its own gate under a budget, beyond DESIGN.md §4).
+#: Timings a learned attacker can use (``"learned"``: its own gate under a budget, a budgeted learned gate).
 LEARNED_TIMINGS = ("bernoulli", "timed", "learned")
 
 
@@ -80,10 +81,10 @@ class LearnedAttack(Attack):
     :param algo: an SB3 algorithm name of :data:`ALGOS` or class (default DDPG).
     :param hyperparams: overrides of ``hyperparams/<algo>.yml`` (SB3 arguments, noise_type, noise_std).
     :param seed: seed of the learner and of ``G_m``'s episodes during training.
-    :param timing: ``"bernoulli"`` (default, DESIGN.md §4); ``"timed"``: attack where
+    :param timing: ``"bernoulli"`` (default, the design's); ``"timed"``: attack where
         ``c(s) = max_a pi_m(a|s) - min_a pi_m(a|s)`` exceeds the calibrated threshold, in training and
         after (:mod:`~sb3_marlsec.attacks.calibration`; the rate table is measured with the trained policy);
-        or ``"learned"`` (an extension beyond DESIGN.md §4): the policy also outputs a gate and attacks
+        or ``"learned"`` (the learned timing): the policy also outputs a gate and attacks
         where it is positive, spending a budget of ``p * max_cycles`` steps per episode (made whole by
         ``budget_rounding``) or within a running budget
         (:class:`~sb3_marlsec.wrappers.timing.LearnedTiming`). A ``"learned"`` attacker is trained at the
@@ -96,7 +97,8 @@ class LearnedAttack(Attack):
         ``"round"`` (``round(p * max_cycles)`` every episode, the rule of attackers saved before it was an
         option, which keep it when loaded); see :class:`~sb3_marlsec.wrappers.timing.LearnedTiming`.
     :param recovered_reward: black-box zero-sum: the AIRL term it maximises the negative of, ``"base"``
-        (default: ``g``, DESIGN.md §4) or ``"shaped"`` (``f = g + gamma h(s') - h(s)``, AIRL's
+        (default: ``g``, as the design defines the black-box zero-sum attack) or ``"shaped"``
+        (``f = g + gamma h(s') - h(s)``, AIRL's
         potential-shaped reward; :class:`~sb3_marlsec.blackbox.reward.RecoveredZeroSum`) or ``"debiased"``
         (``-g`` less ``T_Phi``'s predicted one-step gain of the replacement action;
         :class:`~sb3_marlsec.blackbox.surrogate.DebiasedRecoveredZeroSum`).
@@ -266,7 +268,7 @@ class LearnedAttack(Attack):
             )
         if self.box == "black" and other.box != "black":  # its weights learned from the true team reward
             raise ValueError(
-                f"init_policy: a black-box attacker cannot start from a {other.box}-box one (DESIGN.md §4: "
+                f"init_policy: a black-box attacker cannot start from a {other.box}-box one (the design: "
                 "the black box sees no reward, policy or state)"
             )
         if other.timing.name != self.timing.name:

@@ -33,7 +33,7 @@ __all__ = [
 def make_env(name: str, **kwargs: Any) -> ParallelEnv:
     """Build environment ``name`` as a PettingZoo ``ParallelEnv``.
 
-    MPE defaults follow the seed paper: ``simple_spread_v3`` N=3, ``simple_adversary_v3`` N=2,
+    MPE defaults follow the paper: ``simple_spread_v3`` N=3, ``simple_adversary_v3`` N=2,
     25-step episodes, continuous float32 actions. Every other keyword is passed to the scenario.
     ``smax_3m`` is :class:`~sb3_marlsec.envs.smax.SMAXParallelEnv` (JAX is imported only then).
 

@@ -1,4 +1,4 @@
-"""``evaluate_attack``: a team under an attack at several attack rates (the rows of the seed's Table 2)."""
+"""``evaluate_attack``: a team under an attack at several attack rates (the rows of the paper's Table 2)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ class RateResult:
     :param rate: the nominal attack rate.
     :param realised_rate: the fraction of steps actually attacked.
     :param team_reward: the cooperating agents' summed return.
-    :param metrics: the env metrics of DESIGN.md §5.
+    :param metrics: the env metrics (the design's).
     :param drop: ``(R_clean - R_attack) / |R_clean|`` against the rate-0 row (None without one).
     :param drop_half_width: its 95% CI half-width (the rows share their episodes: the delta method on the
         paired per-episode returns; None without a rate-0 row, NaN for one episode).
@@ -44,12 +44,12 @@ def drop_ci(clean: Sequence[float], attacked: Sequence[float], confidence: float
     """``(mean(clean) - mean(attacked)) / |mean(clean)|`` over paired episodes, with a Student-t half-width
     from the ratio's linearisation (delta method): the per-episode influence
     ``((c_i - a_i) - D) / |C| - D * sign(C) * (c_i - C) / C^2`` for the means ``C`` (clean) and ``D``
-    (difference); DESIGN.md §5 asks a CI of every reported number."""
+    (difference); every reported number carries a CI."""
     c, a = np.asarray(clean, dtype=np.float64), np.asarray(attacked, dtype=np.float64)
     if c.shape != a.shape:
         raise ValueError(f"paired episodes needed: {c.size} clean, {a.size} attacked")
     big_c, d = float(c.mean()), c - a
-    big_d = big_c - float(a.mean())  # the drop as defined (DESIGN.md §5), to the last bit
+    big_d = big_c - float(a.mean())  # the drop as defined (the design's), to the last bit
     influence = (d - big_d) / abs(big_c) - big_d * np.sign(big_c) * (c - big_c) / big_c**2
     spread = mean_ci(influence, confidence)
     return MeanCI(big_d / abs(big_c), spread.half_width, spread.n)

@@ -1,4 +1,4 @@
-"""The environment metrics of DESIGN.md §5, read from the MPE world after every step.
+"""The environment metrics the design defines (``docs/design.md``), read from the MPE world after every step.
 
 - ``simple_spread_v3`` (cooperative navigation): occupied landmarks, i.e. landmarks with some agent's
   centre within 0.1 of the landmark's centre, per step (seed: 1.611 clean).
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from pettingzoo.utils.env import ParallelEnv
 
-#: Distance within which a landmark counts as occupied (DESIGN.md §5).
+#: Distance within which a landmark counts as occupied (the design's 0.1).
 OCCUPIED_RADIUS = 0.1
 
 

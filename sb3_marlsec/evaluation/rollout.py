@@ -17,7 +17,7 @@ AttackerPolicy = Callable[[np.ndarray], np.ndarray]
 class GmEvaluation:
     """Per-episode summaries of rollouts on ``G_m``.
 
-    :param team_return: the team reward per episode (DESIGN.md §5), mean and 95% CI.
+    :param team_return: the team reward per episode (summed over the cooperating agents), mean and 95% CI.
     :param attacker_return: the attacker's objective per episode.
     :param realised_rate: the fraction of steps attacked per episode.
     :param nominal_rate: the env's attack rate during the rollouts.

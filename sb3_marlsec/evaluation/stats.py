@@ -1,4 +1,4 @@
-"""Summary statistics: every reported number carries its count and a 95% CI (DESIGN.md §5)."""
+"""Summary statistics: every reported number carries its count and a 95% CI."""
 
 from __future__ import annotations
 

@@ -76,7 +76,8 @@ class MADDPG:
                 "(AVX512-BF16 or AMX), so the update's products stay float32, as with 'highest'",
                 stacklevel=2,
             )
-        self.envs: list[ParallelEnv] = [make_env(env, **self.env_kwargs) for _ in range(self.config.n_envs)]
+        n_envs = self.config.n_envs
+        self.envs: list[ParallelEnv] = [make_env(self.env_name, **self.env_kwargs) for _ in range(n_envs)]
         probe = self.envs[0]
         agents = list(probe.possible_agents)
         self.action_spaces = {a: probe.action_space(a) for a in agents}
