@@ -281,19 +281,28 @@ def _zoo(args: argparse.Namespace) -> int:
     from sb3_marlsec import zoo
 
     entries = zoo.list()
-    if args.zoo_command == "verify":  # every entry, then one line per bad one
+    if args.zoo_command == "verify":  # every entry's sha256, and that it loads; then one line per bad one
+        from sb3_marlsec.attacks import load_attack
+        from sb3_marlsec.teams import Team
+
         bad = []
         for entry in entries:
             try:
-                zoo.verified_path(entry)
+                path = zoo.verified_path(entry)
+                if entry.kind == "team":
+                    Team.load(path)
+                else:
+                    load_attack(path)
             except zoo.ZooError as err:
                 bad.append(str(err))
+            except (ValueError, TypeError, KeyError, FileNotFoundError) as err:
+                bad.append(f"zoo entry {entry.id!r}: {str(err).splitlines()[0]}")
         if bad:
             for message in bad:
                 print(f"marlsec: error: {message}", file=sys.stderr)
             print(f"{len(bad)} of {len(entries)} zoo entries failed verification", file=sys.stderr)
             return EXIT_USAGE
-        print(f"{len(entries)} zoo entries verified")
+        print(f"{len(entries)} zoo entries verified (sha256 and load)")
         return 0
     if args.json:
         listed = [

@@ -135,7 +135,11 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[st
         with data:
             arrays = {key: data[key] for key in data.files}
     except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:  # truncated, corrupted
-        raise ValueError(f"{str(path)!r} is not an sb3_marlsec artefact (.npz): {err}") from err
+        # numpy's own text for random bytes invites unpickling them ("if you trust the file..."): not here
+        why = "" if "pickle" in str(err) else f": {err}"
+        raise ValueError(
+            f"{str(path)!r} is not an sb3_marlsec artefact (an .npz archive of arrays and JSON){why}"
+        ) from err
     raw = arrays.pop(META_KEY, None)
     if raw is None:
         raise ValueError(f"{str(path)!r} has no {META_KEY!r} record: not an sb3_marlsec artefact")

@@ -58,13 +58,29 @@ class ZooEntry:
 
     @property
     def path(self) -> Path:
-        """Absolute path of the artefact."""
-        return Path(self.root) / self.file
+        """Absolute path of the artefact.
+
+        :raises ZooError: if the manifest puts it outside the zoo folder.
+        """
+        return self._inside("file", self.file)
 
     @property
     def card_path(self) -> Path:
-        """Absolute path of the model card."""
-        return Path(self.root) / self.card
+        """Absolute path of the model card.
+
+        :raises ZooError: if the manifest puts it outside the zoo folder.
+        """
+        return self._inside("card", self.card)
+
+    def _inside(self, what: str, rel: str) -> Path:
+        root = Path(self.root).resolve()
+        path = (root / rel).resolve()
+        if Path(rel).is_absolute() or not path.is_relative_to(root):
+            raise ZooError(
+                f"zoo entry {self.id!r}: its {what} {rel!r} lies outside the zoo folder {str(root)!r}; "
+                "refusing to read it"
+            )
+        return path
 
 
 def zoo_root() -> Path:

@@ -281,3 +281,34 @@ def test_action_masks_reads_only_the_masks_infos_give():
     masks = action_masks({"a": {"action_mask": None}, "b": {"action_mask": [1, 0]}, "c": {"cost": 1.0}})
     assert list(masks) == ["b"] and masks["b"].tolist() == [1, 0]  # a None mask is no mask
     assert mask_kwargs({"a": {"action_mask": None}}) == {}
+
+
+@pytest.mark.parametrize(
+    "key, ref",
+    [
+        ("class", "stable_baselines3.common.policies:BasePolicy.__init_subclass__"),  # an attribute walk
+        ("class", "pathlib:Path"),  # a class of the wrong kind
+        ("activation_fn", "pathlib:Path.touch"),  # was: any attribute of an allowed module, then called
+        ("activation_fn", "torch.nn:functional.relu"),
+        ("optimizer_class", "torch.optim:Optimizer.zero_grad"),
+        ("features_extractor_class", "stable_baselines3.common.torch_layers:create_mlp"),
+    ],
+)
+def test_a_saved_policy_names_only_allowed_classes(tmp_path, spread_env, key, ref):
+    """A crafted team file cannot make loading call a function it names: class names resolve only from an
+    allow-list of classes of the expected kind, by exact name."""
+    from sb3_marlsec.serialization import load_artifact, save_artifact
+
+    path = td3_team(spread_env, shared=True).save(tmp_path / "team.npz")
+    meta, arrays = load_artifact(path)
+    spec = meta["config"]["policies"]["policy_0"]
+    (spec if key == "class" else spec["kwargs"])[key] = ref
+    save_artifact(
+        tmp_path / "crafted.npz",
+        {k: v for k, v in meta.items() if k not in ("format", "format_version")},
+        arrays,
+    )
+    kind = "policy" if key == "class" else key
+    with pytest.raises(ValueError, match=rf"{ref!r} is not an allowed {kind} class"):
+        Team.load(tmp_path / "crafted.npz")
+    assert not (tmp_path / "touched").exists()

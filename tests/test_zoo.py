@@ -223,3 +223,60 @@ def test_default_team_is_the_best_the_zoo_has_or_a_clear_error():
     assert zoo.default_team("smax_3m") == "zoo:qmix/smax_3m"
     with pytest.raises(zoo.ZooError, match=r"the zoo has no team for 'simple_tag_v3' \(it has teams for \["):
         zoo.default_team("simple_tag_v3")
+
+
+@pytest.mark.parametrize(
+    "field, value", [("file", "../team.npz"), ("card", "/etc/hostname"), ("file", "a/../../x")]
+)
+def test_manifest_entries_outside_the_zoo_folder_are_refused(zoo_copy, field, value):
+    import json
+
+    manifest = zoo_copy / "manifest.json"
+    data = json.loads(manifest.read_text())
+    entry = next(e for e in data["entries"] if e["id"] == "random/simple_spread_v3")
+    shutil.copy(zoo_copy / entry["file"], zoo_copy.parent / "team.npz")  # a file that exists out there
+    entry[field] = value
+    manifest.write_text(json.dumps(data))
+    with pytest.raises(
+        zoo.ZooError, match=rf"'random/simple_spread_v3': its {field} .* outside the zoo folder"
+    ):
+        if field == "file":
+            zoo.load_team("random", "simple_spread_v3")
+        else:
+            _ = zoo.get_entry("random/simple_spread_v3").card_path
+
+
+def test_verify_also_loads_every_entry(zoo_copy, capsys):
+    """A crafted file whose manifest sha256 was updated to match passes the hash check; verify still
+    fails it, because it loads every entry."""
+    import json
+
+    from conftest import td3_team
+
+    from sb3_marlsec.cli import main
+    from sb3_marlsec.serialization import load_artifact, save_artifact, sha256_file
+
+    rel = "random/simple_spread_v3/team.npz"
+    meta, arrays = load_artifact(td3_team(make_env("simple_spread_v3"), shared=True).save(zoo_copy / "t.npz"))
+    meta["config"]["policies"]["policy_0"]["kwargs"]["activation_fn"] = "pathlib:Path.touch"
+    save_artifact(
+        zoo_copy / rel, {k: v for k, v in meta.items() if k not in ("format", "format_version")}, arrays
+    )
+    manifest = zoo_copy / "manifest.json"
+    data = json.loads(manifest.read_text())
+    next(e for e in data["entries"] if e["file"] == rel)["sha256"] = sha256_file(zoo_copy / rel)
+    manifest.write_text(json.dumps(data))
+    assert main(["zoo", "verify"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "zoo entry 'random/simple_spread_v3': 'pathlib:Path.touch' is not an allowed activation_fn class"
+        in err
+    )
+
+
+def test_random_bytes_are_not_an_artefact_and_no_advice_to_unpickle(tmp_path):
+    path = tmp_path / "random.npz"
+    path.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(ValueError, match=r"is not an sb3_marlsec artefact") as info:
+        Team.load(path)
+    assert "pickle" not in str(info.value) and "trust" not in str(info.value)

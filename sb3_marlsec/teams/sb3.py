@@ -8,6 +8,7 @@ in one batched forward pass. Saved teams hold state dicts plus JSON constructor 
 from __future__ import annotations
 
 import copy
+import functools
 import importlib
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -24,13 +25,27 @@ from sb3_marlsec.type_aliases import ActionDict, AgentID, MaskDict, ObsDict, Pro
 
 ModelLike = BaseAlgorithm | BasePolicy
 
-#: Packages a saved policy class may come from: importing a class by name from these is not unpickling.
-_POLICY_PACKAGES = ("stable_baselines3.", "sb3_contrib.")
-_CLASS_KWARGS = {  # constructor argument -> modules its class may be read from
-    "activation_fn": ("torch.nn",),
-    "optimizer_class": ("torch.optim",),
+#: The modules whose classes a saved policy may name, by the kind of class (constructor argument): a file
+#: names a class by ``"module:QualName"``, and only a class of the expected kind defined in one of these
+#: modules is ever looked up (by that exact name: no attribute of a module is followed), so loading a file
+#: calls nothing the file chooses.
+_CLASS_MODULES: dict[str, tuple[str, ...]] = {
+    "policy": (
+        "stable_baselines3.common.policies",
+        "stable_baselines3.td3.policies",
+        "stable_baselines3.sac.policies",
+        "stable_baselines3.dqn.policies",
+        "sb3_contrib.common.maskable.policies",
+        "sb3_contrib.common.recurrent.policies",
+        "sb3_contrib.qrdqn.policies",
+        "sb3_contrib.tqc.policies",
+        "sb3_contrib.ars.policies",
+    ),
+    "activation_fn": ("torch.nn.modules.activation",),
+    "optimizer_class": tuple(f"torch.optim.{m}" for m in ("adam", "adamw", "sgd", "rmsprop", "adagrad")),
     "features_extractor_class": ("stable_baselines3.common.torch_layers",),
 }
+_CLASS_KWARGS = ("activation_fn", "optimizer_class", "features_extractor_class")
 _DROPPED_KWARGS = ("observation_space", "action_space", "lr_schedule")
 
 
@@ -45,40 +60,74 @@ def _policy_spec(policy: BasePolicy) -> dict[str, Any]:
         if key in _DROPPED_KWARGS:
             continue
         if key in _CLASS_KWARGS:
-            kwargs[key] = f"{value.__module__}:{value.__qualname__}"
+            kwargs[key] = _class_ref(value)
         elif isinstance(value, (type(None), bool, int, float, str, list, dict, tuple)):
             kwargs[key] = value
         else:
             raise TypeError(
                 f"policy argument {key!r}={value!r} is not JSON-serialisable; the team cannot be saved"
             )
-    cls = type(policy)
     return {
-        "class": f"{cls.__module__}:{cls.__qualname__}",
+        "class": _class_ref(type(policy)),
         "observation_space": space_to_json(policy.observation_space),
         "action_space": space_to_json(policy.action_space),
         "kwargs": kwargs,
     }
 
 
-def _import_class(ref: str, allowed: Sequence[str]) -> type:
-    module_name, _, qualname = ref.partition(":")
-    if not any(module_name == p.rstrip(".") or module_name.startswith(p) for p in allowed):
-        raise ValueError(f"class {ref!r} is outside the allowed packages {list(allowed)}")
-    obj: Any = importlib.import_module(module_name)
-    for part in qualname.split("."):
-        obj = getattr(obj, part)
-    return obj
+def _class_ref(cls: type) -> str:
+    """How a saved policy names a class: ``"module:QualName"``."""
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _base_of(kind: str) -> type:
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+    return {
+        "policy": BasePolicy,
+        "activation_fn": th.nn.Module,
+        "optimizer_class": th.optim.Optimizer,
+        "features_extractor_class": BaseFeaturesExtractor,
+    }[kind]
+
+
+@functools.cache
+def allowed_classes(kind: str) -> dict[str, type]:
+    """Every class a saved policy may name as its ``kind`` (``"policy"`` or a constructor argument of
+    :data:`_CLASS_KWARGS`), by its ``"module:QualName"``: the subclasses of the kind's base class defined in
+    the modules of :data:`_CLASS_MODULES` (a module of an uninstalled package, sb3-contrib's, is skipped)."""
+    base, found = _base_of(kind), {}
+    for name in _CLASS_MODULES[kind]:
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        for obj in vars(module).values():
+            if isinstance(obj, type) and issubclass(obj, base) and obj.__module__ == name:
+                found[_class_ref(obj)] = obj
+    return found
+
+
+def resolve_class(ref: Any, kind: str) -> type:
+    """The class a saved policy names as ``ref``, from :func:`allowed_classes` only.
+
+    :raises ValueError: for any other name, saying which kind of class was expected.
+    """
+    allowed = allowed_classes(kind)
+    if not isinstance(ref, str) or ref not in allowed:
+        raise ValueError(
+            f"{ref!r} is not an allowed {kind} class: a saved policy names one of the "
+            f"{len(allowed)} {kind} classes of {list(_CLASS_MODULES[kind])} by 'module:QualName'"
+        )
+    return allowed[ref]
 
 
 def _policy_from_spec(spec: Mapping[str, Any]) -> BasePolicy:
-    cls = _import_class(spec["class"], _POLICY_PACKAGES)
-    if not (isinstance(cls, type) and issubclass(cls, BasePolicy)):
-        raise ValueError(f"{spec['class']!r} is not an SB3 policy class")
+    cls = resolve_class(spec["class"], "policy")
     kwargs = dict(spec["kwargs"])
-    for key, modules in _CLASS_KWARGS.items():
+    for key in _CLASS_KWARGS:
         if key in kwargs:
-            kwargs[key] = _import_class(kwargs[key], [m + "." for m in modules] + list(modules))
+            kwargs[key] = resolve_class(kwargs[key], key)
     return cls(
         observation_space=space_from_json(spec["observation_space"]),
         action_space=space_from_json(spec["action_space"]),
