@@ -4,6 +4,7 @@ import json
 import os
 import shutil
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,9 +54,9 @@ def test_train_writes_a_loadable_attacker_and_keeps_the_team_frozen(tmp_path):
     result = train_attack("zero_sum", ENV, team=TEAM, timesteps=250, out=out, overrides=TINY)
     before = params(zoo.load_team("maddpg", ENV))
     assert result.num_timesteps == 250
-    for name in ("config.yml", "attack.npz", "best_attack.npz", "best.json", "checkpoint.zip"):
+    for name in ("config.yml", "attack.npz", "best_attack.npz", "best.json", "learner.pt"):
         assert (out / name).is_file(), name
-    assert (out / "replay_buffer.pkl").is_file() and any((out / "tb").iterdir())
+    assert (out / "replay_buffer.npz").is_file() and any((out / "tb").iterdir())
     config = yaml.safe_load((out / "config.yml").read_text())
     assert (
         config["team"] == TEAM and config["compromised"] == "agent_0" and config["run"]["n_timesteps"] == 250
@@ -140,7 +141,7 @@ def test_a_signal_stops_at_the_next_step_with_consistent_files(tmp_path, monkeyp
     assert saved.num_timesteps == 130 and json.loads((out / "best.json").read_text())["timesteps"] == 100
     assert load_attack(out / "best_attack.npz").num_timesteps == 100  # the evaluation at 100 wrote it
     monkeypatch.setattr(attack_training._RunCallback, "_on_step", original)
-    (out / "replay_buffer.pkl").unlink()  # as a kill between the checkpoint's files could leave it
+    (out / "replay_buffer.npz").unlink()  # as a kill between the checkpoint's files could leave it
     capsys.readouterr()
     result = train_attack("zero_sum", ENV, out=out, resume=True, tensorboard=False)
     assert "holds 0 transitions where the checkpoint (130 steps) had 130" in capsys.readouterr().err
@@ -465,3 +466,48 @@ def test_a_run_can_start_from_a_saved_attackers_policy(tmp_path):
         ValueError, match=r"init_from: timed is not a learned attack; valid: \['counterfactual'"
     ):
         train_attack("timed", ENV, team=TEAM, out=tmp_path / "t", overrides=TINY_TIMED, init_from=init)
+
+
+class _Payload:
+    """Unpickling this creates the file ``path``: a stand-in for any code a planted file could run."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.path),))
+
+
+def test_resume_never_unpickles_a_planted_file(tmp_path):
+    """Resume reads the learner and its buffer as data: SB3 pickles planted in the run folder are never
+    opened, and a planted ``learner.pt`` is refused by torch's weights-only reader before it runs."""
+    import pickle
+
+    import torch as th
+
+    out = tmp_path / "run"
+    train_attack("zero_sum", ENV, team=TEAM, timesteps=100, out=out, overrides=TINY, tensorboard=False)
+    marker = tmp_path / "ran"
+    for name in ("checkpoint.zip", "replay_buffer.pkl"):  # SB3's own formats: unpickled by SB3's loaders
+        (out / name).write_bytes(pickle.dumps(_Payload(marker)))
+    result = train_attack("zero_sum", ENV, out=out, resume=True, timesteps=150, tensorboard=False)
+    assert result.num_timesteps == 150 and not marker.exists()
+    th.save({"format": "sb3_marlsec.sb3_learner/1", "x": _Payload(marker)}, out / "learner.pt")
+    with pytest.raises(ValueError, match="is not a learner checkpoint"):
+        train_attack("zero_sum", ENV, out=out, resume=True, timesteps=200, tensorboard=False)
+    assert not marker.exists()
+
+
+def test_resume_without_a_checkpoint_is_refused(tmp_path):
+    out = tmp_path / "run"
+    train_attack("zero_sum", ENV, team=TEAM, timesteps=100, out=out, overrides=TINY, tensorboard=False)
+    (out / "learner.pt").unlink()
+    rows = (out / "evaluations.jsonl").read_text()
+    with pytest.raises(FileNotFoundError, match=r"nothing to resume in .*: no learner.pt \(it was stopped"):
+        train_attack("zero_sum", ENV, out=out, resume=True, timesteps=200, tensorboard=False)
+    (out / "checkpoint.zip").write_bytes(b"PK")
+    with pytest.raises(
+        FileNotFoundError, match=r"SB3's pickled \['checkpoint.zip'\], from an earlier version"
+    ):
+        train_attack("zero_sum", ENV, out=out, resume=True, timesteps=200, tensorboard=False)
+    assert (out / "evaluations.jsonl").read_text() == rows  # nothing retrained, no duplicate rows

@@ -13,10 +13,10 @@ than subclassing anything, as imitation's AdversarialTrainer holds its ``gen_alg
   ``black_selection: recovered_reward`` the one with the lowest validation return of its surrogate's AIRL
   reward ``g`` (what it knows of the team reward);
 - ``evaluations.jsonl``: one line per periodic evaluation; ``tb/``: TensorBoard logs (SB3's and ours);
-- learned attacks only: ``checkpoint.zip`` (the SB3 learner) and ``replay_buffer.pkl`` (off-policy learners),
-  written atomically every ``checkpoint_freq`` decisions and when interrupted. These two are SB3's own formats
-  (``BaseAlgorithm.load``/``load_replay_buffer`` unpickle them): they are the user's own run files, never zoo
-  artefacts, which stay ``.npz``.
+- learned attacks only: ``learner.pt`` (the SB3 learner's state dicts and counters) and
+  ``replay_buffer.npz`` (off-policy learners), written atomically every ``checkpoint_freq`` decisions and
+  when interrupted; neither is a pickle (:mod:`sb3_marlsec.runs.learner`): a resume rebuilds the learner
+  from ``config.yml`` and loads them into it.
 
 An interrupted run resumes from its checkpoint with ``resume=True`` (``--resume``); a folder that holds a
 checkpoint is never overwritten without it. The replacement attacks (``random``, ``timed``) only calibrate:
@@ -25,7 +25,6 @@ their run is one ``learn()`` and one evaluation.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import shlex
@@ -59,6 +58,7 @@ from sb3_marlsec.progress import ProgressLines
 from sb3_marlsec.resolve import surrogate_file
 from sb3_marlsec.seeds import VALIDATION_SEED
 from sb3_marlsec.zoo_manifest import default_team
+from sb3_marlsec.runs.learner import BUFFER_FILE, LEARNER_FILE, SB3_PICKLES, load_learner, save_learner
 from sb3_marlsec.runs.folder import append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
 from sb3_marlsec.serialization import atomic_write_bytes, sha256_file
 from sb3_marlsec.runs.stopping import StopRequest
@@ -118,13 +118,6 @@ def train_command(
     if overrides:
         parts += ["--hp", *(f"{k}={json.dumps(v, separators=(',', ':'))}" for k, v in overrides.items())]
     return " ".join(shlex.quote(part) for part in parts)
-
-
-def _atomic_save(save: Any, path: Path) -> None:
-    """``save(file)`` into memory, then one atomic write (a crash never leaves half a checkpoint)."""
-    buffer = io.BytesIO()
-    save(buffer)
-    atomic_write_bytes(path, buffer.getvalue())
 
 
 class _Evaluate:
@@ -241,12 +234,11 @@ class _RunCallback(BaseCallback):
 
 
 def save_checkpoint(attack: LearnedAttack, out: Path) -> None:
-    """The SB3 learner (and its replay buffer) plus the pickle-free attacker, each written atomically."""
+    """The SB3 learner (and its replay buffer) plus the attacker, each written atomically, none a pickle."""
     learner = attack.learner
-    assert learner is not None
-    _atomic_save(learner.save, out / "checkpoint.zip")
-    if isinstance(learner, OffPolicyAlgorithm):
-        _atomic_save(learner.save_replay_buffer, out / "replay_buffer.pkl")
+    if learner is None:
+        raise RuntimeError("save_checkpoint: the attacker has no learner yet (nothing trained)")
+    save_learner(learner, out)
     attack.sync_policy()
     attack.save(out / "attack.npz")
 
@@ -297,11 +289,22 @@ def train_attack(
     given = {"box": box, "compromised": compromised, "rate": rate, "seed": seed, "algo": algo}
     box, rate, seed, algo = box or "white", 1.0 if rate is None else rate, seed or 0, algo or "DDPG"
     out = Path(out) if out is not None else default_attack_out(attack, box, env_name, seed)
-    has_checkpoint = (out / "checkpoint.zip").exists() or (out / "attack.npz").exists()
+    has_checkpoint = (out / LEARNER_FILE).exists() or (out / "attack.npz").exists()
     if has_checkpoint and not resume:
         raise ValueError(f"{str(out)!r} already holds an attacker; pass --resume, or choose another --out")
     if resume and not (out / "config.yml").exists():
         raise FileNotFoundError(f"nothing to resume: no run at {str(out)!r}")
+    if resume and learned and not (out / LEARNER_FILE).exists():
+        old = [name for name in SB3_PICKLES if (out / name).exists()]
+        why = (
+            f"it holds SB3's pickled {old}, from an earlier version, which are never unpickled"
+            if old
+            else "it was stopped before its first checkpoint"
+        )
+        raise FileNotFoundError(
+            f"nothing to resume in {str(out)!r}: no {LEARNER_FILE} ({why}); start a new run with another "
+            "--out (--init-from its attack.npz, if any, starts from that attacker's policy)"
+        )
     if not resume:
         refuse_leftovers(out, ("best_attack.npz", "best.json", "evaluations.jsonl"), "attacker")
 
@@ -449,11 +452,9 @@ def train_attack(
         return AttackRunResult(out, instance, 0, time.perf_counter() - started, evaluate.best)
 
     base_wall, last_evaluated = 0.0, None  # (from the log, for the final evaluation)
-    if resume and (out / "checkpoint.zip").exists():
-        learner = instance.algo_class.load(out / "checkpoint.zip", env=instance.gm, device="cpu")
+    if resume:
+        learner = load_learner(instance.make_learner(), out)
         if isinstance(learner, OffPolicyAlgorithm):
-            if (out / "replay_buffer.pkl").exists():
-                learner.load_replay_buffer(out / "replay_buffer.pkl")
             _check_buffer(learner, out)
         instance.learner = learner
         instance.num_timesteps = learner.num_timesteps
@@ -500,7 +501,7 @@ def _check_buffer(learner: OffPolicyAlgorithm, out: Path) -> None:
     # a checkpoint from a callback lacks the step being taken (SB3 stores it after the callback)
     if not expected - 1 <= have <= expected:
         print(
-            f"marlsec train: {str(out / 'replay_buffer.pkl')!r} holds {have} transitions where the "
+            f"marlsec train: {str(out / BUFFER_FILE)!r} holds {have} transitions where the "
             f"checkpoint ({learner.num_timesteps} steps) had {expected}: resuming with them",
             file=sys.stderr,
         )
