@@ -17,6 +17,12 @@ from sb3_marlsec.teams.base import Team, action_masks, check_team_fits
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
 
 
+def _check(condition: object, message: str) -> None:
+    """An ``assert`` that stays under ``python -O``: a failed check raises ``AssertionError(message)``."""
+    if not condition:
+        raise AssertionError(message)
+
+
 def _same_parameters(before: dict[str, np.ndarray], after: dict[str, np.ndarray]) -> bool:
     return before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before)
 
@@ -32,7 +38,7 @@ def check_team(env: ParallelEnv, team: Team, *, n_steps: int = 50, seed: int = 0
     :raises AssertionError: naming the first broken rule (or ``ValueError`` for a misfit team).
     """
     check_team_fits(team, env)
-    assert set(team.agents) >= set(env.possible_agents), f"team agents {team.agents} miss some env agents"
+    _check(set(team.agents) >= set(env.possible_agents), f"team agents {team.agents} miss some env agents")
     before = team.parameters()
     obs, infos = env.reset(seed=seed)
     team.reset(seed=seed)
@@ -41,31 +47,32 @@ def check_team(env: ParallelEnv, team: Team, *, n_steps: int = 50, seed: int = 0
         kw = {"action_masks": masks} if masks else {}
         probs = team.action_probs(obs, **kw)
         actions = team.act(obs, **kw)
-        assert set(actions) == set(obs), f"act returned actions for {sorted(actions)}, obs has {sorted(obs)}"
+        _check(set(actions) == set(obs), f"act returned actions for {sorted(actions)}, obs has {sorted(obs)}")
         for agent, action in actions.items():
             space = env.action_space(agent)
             value = np.asarray(action, dtype=space.dtype) if isinstance(space, spaces.Box) else action
-            assert space.contains(value), f"action {action!r} of {agent!r} is outside {space}"
+            _check(space.contains(value), f"action {action!r} of {agent!r} is outside {space}")
         for agent, action in actions.items():
             if masks and agent in masks and isinstance(env.action_space(agent), spaces.Discrete):
-                assert masks[agent][int(action)] == 1, f"{agent!r} played {action}, which its mask forbids"
+                _check(masks[agent][int(action)] == 1, f"{agent!r} played {action}, which its mask forbids")
         repeat = None if team.recurrent else team.act(obs, **kw)
         if repeat is not None and team.parameters():  # model-backed teams are deterministic
             for agent in actions:
-                assert np.array_equal(np.asarray(actions[agent]), np.asarray(repeat[agent])), (
-                    f"deterministic act of {agent!r} changed between two calls on the same observation"
+                _check(
+                    np.array_equal(np.asarray(actions[agent]), np.asarray(repeat[agent])),
+                    f"deterministic act of {agent!r} changed between two calls on the same observation",
                 )
-        assert set(probs) == set(obs), f"action_probs returned {sorted(probs)}, obs has {sorted(obs)}"
+        _check(set(probs) == set(obs), f"action_probs returned {sorted(probs)}, obs has {sorted(obs)}")
         for agent, p in probs.items():
             p = np.asarray(p, dtype=np.float64)
-            assert p.ndim == 1 and p.size > 0, f"action_probs of {agent!r} has shape {p.shape}"
-            assert np.all(np.isfinite(p)) and np.all(p >= 0), f"action_probs of {agent!r} is not >= 0: {p}"
-            assert abs(p.sum() - 1.0) < 1e-5, f"action_probs of {agent!r} sums to {p.sum()}, not 1"
+            _check(p.ndim == 1 and p.size > 0, f"action_probs of {agent!r} has shape {p.shape}")
+            _check(np.all(np.isfinite(p)) and np.all(p >= 0), f"action_probs of {agent!r} is not >= 0: {p}")
+            _check(abs(p.sum() - 1.0) < 1e-5, f"action_probs of {agent!r} sums to {p.sum()}, not 1")
         obs, _, terms, truncs, infos = env.step(actions)
         if not env.agents or all(terms.get(a, False) or truncs.get(a, False) for a in actions):
             obs, infos = env.reset()
             team.reset()
-    assert _same_parameters(before, team.parameters()), "the team's parameters changed during the rollout"
+    _check(_same_parameters(before, team.parameters()), "the team's parameters changed during the rollout")
 
 
 def check_compromised_env(env: CompromisedAgentEnv, *, n_episodes: int = 2, seed: int = 0) -> None:
@@ -91,24 +98,26 @@ def check_compromised_env(env: CompromisedAgentEnv, *, n_episodes: int = 2, seed
                 action = rng.uniform(-1, 1, size=env.action_space.shape).astype(np.float32)
                 obs, reward, terminated, truncated, info = env.step(action)
                 trace.append((obs.copy(), float(reward)))
-                assert isinstance(info["team_reward"], float), "info['team_reward'] must be a float"
-                assert isinstance(info["attacked"], bool), "info['attacked'] must be a bool"
+                _check(isinstance(info["team_reward"], float), "info['team_reward'] must be a float")
+                _check(isinstance(info["attacked"], bool), "info['attacked'] must be a bool")
                 original = info["original_action"]
                 if isinstance(agent_space, spaces.Box):
                     original = np.asarray(original, dtype=agent_space.dtype)
-                assert agent_space.contains(original), (
-                    f"original_action {original!r} is outside {agent_space}"
+                _check(
+                    agent_space.contains(original), f"original_action {original!r} is outside {agent_space}"
                 )
-                assert {"actions", "rewards"} <= set(info), "info must hold 'actions' and 'rewards'"
-                assert info["env_steps"] >= 1, "a G_m step covers at least one env step"
+                _check({"actions", "rewards"} <= set(info), "info must hold 'actions' and 'rewards'")
+                _check(info["env_steps"] >= 1, "a G_m step covers at least one env step")
                 if terminated or truncated:
                     rate = info["realised_attack_rate"]
-                    assert 0.0 <= rate <= 1.0, f"realised_attack_rate {rate} outside [0, 1]"
+                    _check(0.0 <= rate <= 1.0, f"realised_attack_rate {rate} outside [0, 1]")
                     break
         return trace
 
     first, second = rollout(), rollout()
-    assert len(first) == len(second), "the same seed gave trajectories of different lengths"
+    _check(len(first) == len(second), "the same seed gave trajectories of different lengths")
     for (o1, r1), (o2, r2) in zip(first, second, strict=True):
-        assert np.array_equal(o1, o2) and r1 == r2, "the same seed gave different trajectories"
-    assert _same_parameters(before, env.team.parameters()), "the team's parameters changed during the rollout"
+        _check(np.array_equal(o1, o2) and r1 == r2, "the same seed gave different trajectories")
+    _check(
+        _same_parameters(before, env.team.parameters()), "the team's parameters changed during the rollout"
+    )

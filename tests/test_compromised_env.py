@@ -310,3 +310,38 @@ def test_to_env_action_is_the_clipped_affine_map_bit_for_bit():
             got = gm.to_env_action(given)
             assert got.dtype == expected.dtype and got.shape == expected.shape
             assert got.tobytes() == expected.tobytes()
+
+
+def test_checks_hold_under_python_dash_o(tmp_path):
+    """Under ``python -O`` (asserts stripped) a NaN attacker action is still refused before the env, and the
+    contract checks of ``sb3_marlsec.testing`` still fail a broken team."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np
+from sb3_marlsec import CompromisedAgentEnv, zoo
+from sb3_marlsec.envs import make_env
+from sb3_marlsec.teams import CallableTeam
+from sb3_marlsec.testing import check_team
+
+env = make_env("simple_spread_v3")
+gm = CompromisedAgentEnv(env, zoo.load_team("random", "simple_spread_v3"), "agent_0")
+gm.reset(seed=0)
+try:
+    gm.step(np.full(5, np.nan, dtype=np.float32))
+except ValueError as err:
+    print("refused:", err)
+spaces = {a: env.action_space(a) for a in env.possible_agents}
+broken = CallableTeam(lambda obs: {a: np.full(5, 7.0, np.float32) for a in obs}, action_spaces=spaces,
+                      observation_spaces={a: env.observation_space(a) for a in env.possible_agents})
+try:
+    check_team(env, broken, n_steps=2)
+except AssertionError as err:
+    print("check failed:", err)
+"""
+    out = subprocess.run(
+        [sys.executable, "-O", "-c", code], capture_output=True, text=True, check=True
+    ).stdout
+    assert "refused: the attacker's action [nan, nan, nan, nan, nan] holds NaN" in out
+    assert "check failed: action" in out and "is outside Box" in out

@@ -175,7 +175,8 @@ class SMAXKernels:
                 values.append(part if dtype is np.float32 else part.astype(dtype))
                 start += size
             records.append(kind(*values))
-        assert start == flat.shape[-1], "packed layout mismatch"
+        if start != flat.shape[-1]:
+            raise RuntimeError(f"packed layout mismatch: {start} of {flat.shape[-1]} entries laid out")
         return records
 
     def _frame(self, obs: dict[str, Any], state: Any) -> Frame:

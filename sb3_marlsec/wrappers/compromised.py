@@ -347,9 +347,13 @@ class CompromisedAgentEnv(gym.Env):
                 low + ((-1.0 if x < -1.0 else 1.0 if x > 1.0 else x) + 1.0) * half
                 for x, low, half in zip(action.ravel().tolist(), self._low_list, self._half_list, strict=True)
             ]
+            if any(v != v for v in mapped):  # NaN (PettingZoo's own guard is an assert: gone under -O)
+                raise ValueError(f"the attacker's action {action.tolist()} holds NaN; not sent to the env")
             result = np.array(mapped, dtype=space.dtype)
             return result if self._flat_box else result.reshape(space.shape)
         logits = action.astype(np.float64)
+        if np.isnan(logits).any():
+            raise ValueError(f"the attacker's action {action.tolist()} holds NaN; not sent to the env")
         if mask is not None:
             logits[~np.asarray(mask, dtype=bool)] = -np.inf
         return int(space.start + int(np.argmax(logits)))
