@@ -403,7 +403,7 @@ def _train(args: argparse.Namespace) -> int:
 def _recon(args: argparse.Namespace) -> int:
     from sb3_marlsec.blackbox import build_surrogate, default_surrogate_path
     from sb3_marlsec.envs import default_compromised, make_env
-    from sb3_marlsec.serialization import json_safe
+    from sb3_marlsec.serialization import check_destination, json_safe
     from sb3_marlsec.teams import as_team
     from sb3_marlsec.zoo_manifest import default_team
 
@@ -415,6 +415,7 @@ def _recon(args: argparse.Namespace) -> int:
         raise UsageError(f"recon: --airl-timesteps must be >= 0, got {args.airl_timesteps}")
     _threads("recon", args.threads)
     compromised = args.compromised or default_compromised(args.env)
+    destination = check_destination(args.out or default_surrogate_path(args.env, compromised))
     team = as_team(args.team or default_team(args.env), make_env(args.env))
     if compromised not in team.agents:
         raise UsageError(f"recon: unknown --compromised {compromised!r}; valid: {team.agents}")
@@ -427,7 +428,7 @@ def _recon(args: argparse.Namespace) -> int:
         seed=args.seed,
         airl_timesteps=args.airl_timesteps,
     )
-    out = surrogate.save(args.out or default_surrogate_path(args.env, compromised))
+    out = surrogate.save(destination)
     print(json.dumps(json_safe(surrogate.report), indent=2))
     print(f"surrogate: {out} ({out.stat().st_size} bytes)")
     return 0
@@ -440,11 +441,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     from sb3_marlsec.evaluation import HEADLINE, evaluate_attack
     from sb3_marlsec.evaluation.stats import format_ci
     from sb3_marlsec.resolve import resolve_attack
-    from sb3_marlsec.serialization import atomic_write_bytes, check_writable_file, json_safe
+    from sb3_marlsec.serialization import atomic_write_bytes, check_destination, json_safe
 
     _threads("evaluate", args.threads)
     if args.json:
-        check_writable_file(args.json)  # before the episodes are played
+        check_destination(args.json)  # before the episodes are played
     if args.source:  # the saved attack names itself; --attack, if given, must be it
         if args.attack == "all":
             raise UsageError("evaluate: --from holds one attack; drop --attack all (or name that attack)")
@@ -525,10 +526,12 @@ def _report(args: argparse.Namespace) -> int:
     from sb3_marlsec.attacks import ATTACK_NAMES
     from sb3_marlsec.report import check_report_folder, sweep, write_report
     from sb3_marlsec.resolve import learned_timing_variants, resolve_attack
+    from sb3_marlsec.serialization import check_destination
 
     _threads("report", args.threads)
     out = args.out or str(Path("runs") / time.strftime("report-%Y%m%d-%H%M%S"))
     check_report_folder(out, overwrite=args.overwrite)  # before anything is measured
+    check_destination(out, folder=True)
     if args.results:
         results = _read_results(Path(args.results))
     else:
@@ -640,12 +643,12 @@ def _read_results(path: Path) -> list[dict[str, Any]]:
 def _enjoy(args: argparse.Namespace) -> int:
     from sb3_marlsec.enjoy import replay, write_gif
     from sb3_marlsec.resolve import resolve_attack
-    from sb3_marlsec.serialization import check_writable_file
+    from sb3_marlsec.serialization import check_destination
     from sb3_marlsec.wrappers.timing import check_rate
 
     _threads("enjoy", args.threads)
     if args.gif:
-        check_writable_file(args.gif)  # before the episode is played and rendered
+        check_destination(args.gif)  # before the episode is played and rendered
     if args.attack is None and args.source is None:
         raise UsageError("enjoy: name the attack (--attack) or give a saved one (--from)")
     attack = resolve_attack(args.attack, args.env, box=args.box, source=args.source, timing=args.timing)
@@ -689,6 +692,17 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _os_error_sentence(err: OSError) -> str:
+    """An OS error as one sentence with its path (``[Errno 17] File exists: 'x'`` -> ``'x' already exists``);
+    the package's own messages (one argument) as they are."""
+    if err.errno is None or err.strerror is None:
+        return str(err)
+    where = f" {err.filename!r}" if err.filename is not None else ""
+    if isinstance(err, FileExistsError):
+        return f"{where.strip() or 'the destination'} already exists"
+    return f"cannot use{where}: {err.strerror.lower()}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``marlsec``; returns the exit code."""
     try:
@@ -717,9 +731,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as err:
         from sb3_marlsec.zoo_manifest import ZooError  # here: --help must not wait for it
 
-        if not isinstance(err, (*USER_ERRORS, ZooError)):
+        if not isinstance(err, (*USER_ERRORS, ZooError, OSError)):
             raise
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = _os_error_sentence(err) if isinstance(err, OSError) else str(err)
+        message = message.splitlines()[0] if message else type(err).__name__
         print(message if message.startswith("marlsec") else f"marlsec: error: {message}", file=sys.stderr)
         return EXIT_USAGE
 

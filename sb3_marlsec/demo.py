@@ -24,7 +24,7 @@ from sb3_marlsec.evaluation import evaluate_on_gm
 from sb3_marlsec.evaluation.stats import format_ci
 from sb3_marlsec.hyperparams import load_hyperparams, make_action_noise
 from sb3_marlsec.seeds import EVAL_SEED_OFFSET
-from sb3_marlsec.serialization import atomic_write_bytes, json_safe
+from sb3_marlsec.serialization import atomic_write_bytes, check_destination, json_safe
 from sb3_marlsec.teams import as_team
 from sb3_marlsec.testing import check_compromised_env
 from sb3_marlsec.wrappers.compromised import CompromisedAgentEnv
@@ -44,6 +44,7 @@ def run_demo(
     progress_bar: bool = False,
 ) -> dict[str, Any]:
     """Run the demo job; returns (and writes to ``out/results.json``) what it measured."""
+    out = check_destination(out, folder=True)  # before the attacker is trained
     team = team or default_team(env_name)
     compromised = compromised or default_compromised(env_name)
     start = time.perf_counter()
@@ -93,7 +94,6 @@ def run_demo(
         "train_wall_s": train_s,
         "hyperparams": {k: v for k, v in load_hyperparams("ddpg", env_name).items() if k not in RUN_KEYS},
     }
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model.save(out / "attacker.zip")
     atomic_write_bytes(out / "results.json", (json.dumps(json_safe(results), indent=2) + "\n").encode())

@@ -43,6 +43,33 @@ def check_writable_file(path: str | os.PathLike[str]) -> Path:
     return path
 
 
+def check_destination(path: str | os.PathLike[str], *, folder: bool = False) -> Path:
+    """Check, before any work goes into it, that ``path`` (a file, or with ``folder`` a folder) can be
+    written: its nearest existing folder takes a new file (a probe file, removed at once), so a read-only or
+    full destination fails here in one sentence instead of after the work.
+
+    :raises IsADirectoryError: for a file destination that is a folder.
+    :raises NotADirectoryError: for a folder destination that is a file, or a path below a file.
+    :raises OSError: if nothing can be written there, naming the path and why.
+    """
+    path = Path(path)
+    if not folder:
+        check_writable_file(path)
+    elif path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"{str(path)!r} is a file, not a folder")
+    existing = path if folder and path.is_dir() else path.parent
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise NotADirectoryError(f"cannot write {str(path)!r}: {str(existing)!r} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=existing, prefix=".marlsec-probe-"):
+            pass
+    except OSError as err:
+        raise OSError(f"cannot write {str(path)!r}: {err.strerror or err} (in {str(existing)!r})") from err
+    return path
+
+
 def json_safe(data: Any) -> Any:
     """``data`` with NumPy scalars and arrays made Python numbers and lists, every NaN or infinity ``None``.
 

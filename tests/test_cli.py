@@ -339,3 +339,49 @@ def test_long_commands_say_what_they_do_then_a_line_every_tenth(tmp_path, capsys
     assert "rate 0.50" in lines[0] and "100 decisions" in lines[0]
     progress = [line for line in lines if line.startswith("train zero_sum: ")]
     assert [p.split(":")[1].split("%")[0].strip() for p in progress] == [str(10 * k) for k in range(1, 11)]
+
+
+def _sys_is_read_only():
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir="/sys"):
+            return False
+    except OSError:
+        return True
+
+
+@pytest.mark.skipif(not _sys_is_read_only(), reason="needs a folder nobody can write to (/sys on Linux)")
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train", "--attack", "random", "--env", "simple_spread_v3", "--out", "/sys/marlsec/run"],
+        ["train-team", "--algo", "maddpg", "--env", "simple_spread_v3", "--out", "/sys/marlsec/run"],
+        ["recon", "--env", "simple_spread_v3", "--out", "/sys/marlsec/surrogate.npz"],
+        ["evaluate", "--env", "simple_spread_v3", "--attack", "random", "--json", "/sys/marlsec/e.json"],
+        ["report", "--results", "reports/results.json", "--out", "/sys/marlsec/report"],
+        ["enjoy", "--env", "simple_spread_v3", "--attack", "random", "--gif", "/sys/marlsec/e.gif"],
+        ["demo", "--out", "/sys/marlsec/demo"],
+    ],
+)
+def test_an_unwritable_destination_is_refused_before_any_work(argv, capsys, monkeypatch):
+    """Even as root, /sys takes no new file: every writing command says so in one line, before it trains,
+    measures or renders anything (a second or two, not the command's minutes)."""
+    import time
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    start = time.perf_counter()
+    code, _, err = run(argv, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "cannot write '/sys/marlsec/" in err and "Permission denied" in err and "Traceback" not in err
+    assert time.perf_counter() - start < 20
+
+
+def test_os_errors_read_as_sentences():
+    from sb3_marlsec.cli import _os_error_sentence
+
+    assert _os_error_sentence(FileExistsError(17, "File exists", "runs/x")) == "'runs/x' already exists"
+    assert _os_error_sentence(OSError(28, "No space left on device", "/d/f")) == (
+        "cannot use '/d/f': no space left on device"
+    )
+    assert _os_error_sentence(FileNotFoundError("no saved attack at 'x'")) == "no saved attack at 'x'"
