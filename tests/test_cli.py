@@ -385,3 +385,43 @@ def test_os_errors_read_as_sentences():
         "cannot use '/d/f': no space left on device"
     )
     assert _os_error_sentence(FileNotFoundError("no saved attack at 'x'")) == "no saved attack at 'x'"
+
+
+def test_a_folder_with_a_users_files_is_never_replaced(tmp_path, capsys):
+    """``train-team --out DIR`` and ``train --out DIR`` refuse a folder that holds a team or a config the
+    user made, naming the files, and leave them as they were."""
+    for argv in (
+        ["train-team", "--algo", "maddpg", "--env", "simple_spread_v3", "--timesteps", "50"],
+        ["train", "--attack", "random", "--env", "simple_spread_v3"],
+    ):
+        folder = tmp_path / argv[0]
+        folder.mkdir()
+        (folder / "config.yml").write_text("mine: true\n")
+        (folder / "team.npz").write_bytes(b"my team")
+        code, _, err = run([*argv, "--out", str(folder)], capsys)
+        assert code == 2 and "holds an earlier run's files" in err and "'config.yml'" in err, err
+        assert (folder / "config.yml").read_text() == "mine: true\n" and (
+            folder / "team.npz"
+        ).read_bytes() == b"my team"
+
+
+def test_hyperparameters_that_learn_nothing_are_refused_or_said(tmp_path, capsys):
+    code, _, err = run([*TRAIN_NOWHERE[:-3], "--out", str(tmp_path / "r"), "--hp", "batch_size=0"], capsys)
+    assert code == 2 and "'batch_size' must be >= 1, got 0" in err
+    with pytest.warns(
+        UserWarning, match=r"300 decisions make no update of the DDPG learner \(its first comes after 501"
+    ):
+        code, _, err = run(
+            [
+                *TRAIN_NOWHERE[:-3],
+                "--out",
+                str(tmp_path / "w"),
+                "--timesteps",
+                "300",
+                "--no-tensorboard",
+                "--hp",
+                "eval_episodes=1",
+            ],
+            capsys,
+        )
+    assert code == 0, err

@@ -684,7 +684,7 @@ def test_a_signal_stops_training_at_a_round_boundary_and_resume_is_exact(tmp_pat
     (tmp_path / "killed").mkdir()  # a run killed before its first checkpoint left results behind
     (tmp_path / "killed" / "evaluations.jsonl").write_text('{"timesteps": 100}\n')
     assert main(argv(tmp_path / "killed", "--hp", *hp)) == 2
-    assert "holds an earlier run's results ['evaluations.jsonl'] but no checkpoint" in capsys.readouterr().err
+    assert "holds an earlier run's files ['evaluations.jsonl'] but no checkpoint" in capsys.readouterr().err
     straight, resumed = (MADDPG.load(tmp_path / d / "checkpoint.pt") for d in ("straight", "stopped"))
     np.testing.assert_array_equal(straight.episode_returns, resumed.episode_returns)
     assert straight.num_updates == resumed.num_updates

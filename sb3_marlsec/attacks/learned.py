@@ -399,6 +399,31 @@ def check_learner_hyperparams(algo_class: type[BaseAlgorithm], config: Mapping[s
                     f"{what} {key!r} must be a mapping (e.g. {{net_arch: [64, 64]}}), got {value!r}"
                 )
     check_value_types({k: v for k, v in config.items() if v is not None}, defaults, what)
+    for key in _POSITIVE_COUNTS:  # SB3 takes 0 and then learns nothing (batch_size=0: empty batches)
+        value = config.get(key)
+        if isinstance(value, numbers.Integral) and not isinstance(value, bool) and value < 1:
+            raise ValueError(f"{what} {key!r} must be >= 1, got {value!r}")
+    if isinstance(config.get("learning_starts"), numbers.Integral) and config["learning_starts"] < 0:
+        raise ValueError(f"{what} 'learning_starts' must be >= 0, got {config['learning_starts']!r}")
+
+
+#: SB3 arguments that count something and mean nothing below 1.
+_POSITIVE_COUNTS = ("batch_size", "buffer_size", "n_steps", "n_epochs", "gradient_steps", "train_freq")
+
+
+def first_update(algo_class: type[BaseAlgorithm], config: Mapping[str, Any]) -> int | None:
+    """The number of ``G_m`` decisions before ``algo_class`` with ``config`` makes its first update (an
+    off-policy learner after ``learning_starts``, PPO after one rollout of ``n_steps``), if known."""
+    parameters = inspect.signature(algo_class.__init__).parameters
+
+    def value(key: str) -> Any:
+        return config.get(key, parameters[key].default if key in parameters else None)
+
+    if "learning_starts" in parameters:
+        return int(value("learning_starts")) + 1
+    if "n_steps" in parameters:
+        return int(value("n_steps"))
+    return None
 
 
 def _timing(name: str, rate: float, slack: float, rounding: str = "expected") -> Timing:

@@ -30,6 +30,7 @@ import os
 import shlex
 import sys
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +48,13 @@ from sb3_marlsec.attacks import (
     load_attack,
     make_attack,
 )
-from sb3_marlsec.attacks.learned import ATTACK_KEYS, BLACK_SELECTIONS, RUN_KEYS, check_learner_hyperparams
+from sb3_marlsec.attacks.learned import (
+    ATTACK_KEYS,
+    BLACK_SELECTIONS,
+    RUN_KEYS,
+    check_learner_hyperparams,
+    first_update,
+)
 from sb3_marlsec.blackbox import default_surrogate_path
 from sb3_marlsec.envs import default_compromised
 from sb3_marlsec.evaluation import HEADLINE
@@ -307,7 +314,7 @@ def train_attack(
             "--out (--init-from its attack.npz, if any, starts from that attacker's policy)"
         )
     if not resume:
-        refuse_leftovers(out, ("best_attack.npz", "best.json", "evaluations.jsonl"), "attacker")
+        refuse_leftovers(out, ("config.yml", "best_attack.npz", "best.json", "evaluations.jsonl"), "attacker")
 
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())
@@ -393,6 +400,16 @@ def train_attack(
     )
     if isinstance(instance, LearnedAttack):  # what its learner would refuse, before a folder is made
         check_learner_hyperparams(instance.algo_class, instance._config())
+        starts = first_update(instance.algo_class, instance._config())
+        if starts is not None and int(run["n_timesteps"]) < starts:
+            warnings.warn(
+                f"marlsec train: {int(run['n_timesteps'])} decisions make no update of the "
+                f"{instance.algo_class.__name__} learner (its first comes after {starts}: learning_starts "
+                "or n_steps); the attacker will be its initial network. Give more --timesteps, or lower "
+                "learning_starts / n_steps with --hp",
+                UserWarning,
+                stacklevel=2,
+            )
     if (
         box == "black"
         and run.get("black_selection") == "recovered_reward"

@@ -17,6 +17,7 @@ import dataclasses
 import shlex
 import sys
 import time
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,7 +104,9 @@ def train_team(
     if resume and not checkpoint.exists():
         raise FileNotFoundError(f"nothing to resume: no checkpoint at {str(checkpoint)!r}")
     if not resume:
-        refuse_leftovers(out, ("best_team.npz", "best.json", "evaluations.jsonl"), "checkpoint")
+        refuse_leftovers(
+            out, ("team.npz", "config.yml", "best_team.npz", "best.json", "evaluations.jsonl"), "checkpoint"
+        )
     if resume:
         saved = yaml.safe_load((out / "config.yml").read_text())
         if (saved["algo"], saved["env"]) != (algo, env_name):
@@ -145,6 +148,14 @@ def train_team(
             env_name, 0 if seed is None else seed, env_kwargs=run.get("env_kwargs"), **config
         )
         out.mkdir(parents=True, exist_ok=True)
+    if algo == "maddpg" and run["n_timesteps"] <= trainer.config.learning_starts:
+        warnings.warn(
+            f"marlsec train-team: {run['n_timesteps']} env steps make no MADDPG update (the first comes after "
+            f"learning_starts={trainer.config.learning_starts}); the team will be its initial networks. Give "
+            "more --timesteps, or --hp learning_starts=...",
+            UserWarning,
+            stacklevel=2,
+        )
     resolved = {
         "command": " ".join(["marlsec", *(shlex.quote(a) for a in sys.argv[1:])]) if sys.argv[1:] else None,
         "algo": algo,
