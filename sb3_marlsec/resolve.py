@@ -75,6 +75,11 @@ def resolve_attack(
             f"a saved attack ({str(source)!r}) carries the surrogate it was made with; a surrogate is only "
             "for a random or timed black-box attack built here (without a saved attack)"
         )
+    if surrogate is not None and name in LEARNED_OBJECTIVES:
+        raise ValueError(
+            f"a learned {name} attacker carries the surrogate it was trained with; a surrogate is only for a "
+            "random or timed black-box attack built here: drop --surrogate"
+        )
     if timing is not None and source is None:
         if name not in LEARNED_OBJECTIVES:
             raise ValueError(

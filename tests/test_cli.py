@@ -425,3 +425,9 @@ def test_hyperparameters_that_learn_nothing_are_refused_or_said(tmp_path, capsys
             capsys,
         )
     assert code == 0, err
+
+
+def test_an_argument_that_would_be_ignored_is_refused(capsys):
+    argv = ["evaluate", "--env", "simple_spread_v3", "--attack", "zero_sum", "--box", "black"]
+    code, _, err = run([*argv, "--surrogate", "s.npz"], capsys)
+    assert code == 2 and "carries the surrogate it was trained with" in err and "drop --surrogate" in err
