@@ -46,7 +46,20 @@ def test_zoo_list_prints_the_table(capsys):
             "the zoo has no zero_sum-black/simple_v3 attacker",
         ),
         (["recon", "--env", "simple_v3", "--airl-timesteps", "-1"], "--airl-timesteps must be >= 0"),
-        (["train", "--attack", "timed", "--env", "simple_v3", "--box", "black"], "no surrogate at"),
+        (
+            [
+                "train",
+                "--attack",
+                "timed",
+                "--env",
+                "simple_spread_v3",
+                "--box",
+                "black",
+                "--surrogate",
+                "/no/s.npz",
+            ],
+            "no surrogate at '/no/s.npz'",
+        ),
         (["recon", "--env", "simple_spread_v3", "--episodes", "1"], "--episodes must be >= 2"),
         (["train", "--attack", "zero_sum", "--env", "simple_v3", "--algo", "A2C"], "unknown --algo 'A2C'"),
         (

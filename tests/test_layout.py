@@ -18,7 +18,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "sb3_marlsec"
 
 #: Lowest first; a module belongs to the first entry that is it or a package above it.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("_paths", "type_aliases", "seeds", "serialization", "hyperparams", "zoo_manifest"),
+    ("_paths", "type_aliases", "seeds", "progress", "serialization", "hyperparams", "zoo_manifest"),
     ("nn",),
     ("envs",),
     ("teams",),
