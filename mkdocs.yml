@@ -58,6 +58,7 @@ nav:
       - Training victims: guide/training.md
       - Command line: guide/cli.md
   - Design: design.md
+  - Security and reliability: security.md
   - Results: results.md
   - Zoo catalogue: zoo.md
   - Performance: performance.md

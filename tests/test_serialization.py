@@ -130,3 +130,32 @@ def test_read_best_recovers_from_a_kill_between_the_best_artefact_and_its_descri
     assert read_best(best_json, artefact, log, "m")["timesteps"] == 200  # best.json was rewritten
     best_json.write_text(json.dumps(first))  # a run from before the sha256: taken as it is
     assert read_best(best_json, artefact, log, "m") == first
+
+
+def test_a_run_removes_the_partial_writes_a_kill_left(tmp_path):
+    from sb3_marlsec.cli import main
+
+    out = tmp_path / "run"
+    assert (
+        main(
+            [
+                "train",
+                "--attack",
+                "random",
+                "--env",
+                "simple_spread_v3",
+                "--out",
+                str(out),
+                "--hp",
+                "calibration_episodes=2",
+                "eval_episodes=1",
+            ]
+        )
+        == 0
+    )
+    partial = out / ".attack.npz.k1ll3d.tmp"
+    partial.write_bytes(b"half a file")
+    assert folder.remove_partial_writes(out) == [partial] and not partial.exists()
+    partial.write_bytes(b"half a file")
+    main(["train", "--attack", "random", "--env", "simple_spread_v3", "--out", str(out), "--resume"])
+    assert not partial.exists() and (out / "attack.npz").is_file()

@@ -66,7 +66,7 @@ from sb3_marlsec.resolve import surrogate_file
 from sb3_marlsec.seeds import VALIDATION_SEED
 from sb3_marlsec.zoo_manifest import default_team
 from sb3_marlsec.runs.learner import BUFFER_FILE, LEARNER_FILE, SB3_PICKLES, load_learner, save_learner
-from sb3_marlsec.runs.folder import append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
+from sb3_marlsec.runs.folder import remove_partial_writes, append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
 from sb3_marlsec.serialization import atomic_write_bytes, check_destination, sha256_file
 from sb3_marlsec.runs.stopping import StopRequest
 
@@ -297,6 +297,7 @@ def train_attack(
     box, rate, seed, algo = box or "white", 1.0 if rate is None else rate, seed or 0, algo or "DDPG"
     out = Path(out) if out is not None else default_attack_out(attack, box, env_name, seed)
     check_destination(out, folder=True)  # before anything is built or trained
+    remove_partial_writes(out)  # a kill mid-write left them; the real files are whole
     has_checkpoint = (out / LEARNER_FILE).exists() or (out / "attack.npz").exists()
     if has_checkpoint and not resume:
         raise ValueError(f"{str(out)!r} already holds an attacker; pass --resume, or choose another --out")

@@ -32,7 +32,7 @@ from sb3_marlsec.marl.maddpg import MADDPG, MADDPGConfig
 from sb3_marlsec.marl.qmix import QMIX, QMIXConfig, evaluate_win_rate
 from sb3_marlsec.seeds import VALIDATION_SEED
 from sb3_marlsec.progress import ProgressLines
-from sb3_marlsec.runs.folder import append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
+from sb3_marlsec.runs.folder import remove_partial_writes, append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
 from sb3_marlsec.serialization import atomic_write_bytes, check_destination
 from sb3_marlsec.runs.stopping import StopRequest
 
@@ -98,6 +98,7 @@ def train_team(
         raise ValueError(f"unknown team algorithm {algo!r}; valid: {list(TEAM_ALGOS)}")
     out = Path(out) if out is not None else default_out(algo, env_name, 0 if seed is None else seed)
     check_destination(out, folder=True)  # before anything is built or trained
+    remove_partial_writes(out)  # a kill mid-write left them; the real files are whole
     checkpoint = out / "checkpoint.pt"
     if checkpoint.exists() and not resume:
         raise ValueError(f"{str(out)!r} already holds a checkpoint; pass --resume, or choose another --out")
