@@ -63,12 +63,19 @@ from sb3_marlsec.evaluation.team_eval import run_episodes
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.progress import ProgressLines
 from sb3_marlsec.resolve import surrogate_file
-from sb3_marlsec.seeds import VALIDATION_SEED
-from sb3_marlsec.zoo_manifest import default_team
+from sb3_marlsec.runs.folder import (
+    append_jsonl,
+    last_jsonl_record,
+    read_best,
+    refuse_leftovers,
+    remove_partial_writes,
+    write_best,
+)
 from sb3_marlsec.runs.learner import BUFFER_FILE, LEARNER_FILE, SB3_PICKLES, load_learner, save_learner
-from sb3_marlsec.runs.folder import remove_partial_writes, append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
-from sb3_marlsec.serialization import atomic_write_bytes, check_destination, sha256_file
 from sb3_marlsec.runs.stopping import StopRequest
+from sb3_marlsec.seeds import VALIDATION_SEED
+from sb3_marlsec.serialization import atomic_write_bytes, check_destination, sha256_file
+from sb3_marlsec.zoo_manifest import default_team
 
 #: Run settings of an attacker run, unless ``hyperparams/<algo>.yml`` or the command line say otherwise.
 RUN_DEFAULTS = {
@@ -454,7 +461,9 @@ def train_attack(
     if not resume:
         atomic_write_bytes(out / "config.yml", yaml.safe_dump(resolved, sort_keys=False).encode())
     if log is not None:
-        what = f"{int(run['n_timesteps'])} decisions" if isinstance(instance, LearnedAttack) else "calibration"
+        what = (
+            f"{int(run['n_timesteps'])} decisions" if isinstance(instance, LearnedAttack) else "calibration"
+        )
         print(
             f"train: {'resuming ' if resume else ''}{attack} ({box} box) on {env_name}, team {team_ref}, "
             f"compromised {compromised}, rate {float(rate):.2f}, seed {int(seed)}, {what}; run folder {out}",

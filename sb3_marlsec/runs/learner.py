@@ -67,7 +67,9 @@ def save_learner(learner: BaseAlgorithm, folder: str | os.PathLike[str]) -> None
 def _buffer_record(buffer: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     if not isinstance(buffer, ReplayBuffer):
         raise TypeError(f"cannot checkpoint a {type(buffer).__name__}: only SB3's ReplayBuffer")
-    arrays = {name: getattr(buffer, name) for name in _BUFFER_ARRAYS if getattr(buffer, name, None) is not None}
+    arrays = {
+        name: getattr(buffer, name) for name in _BUFFER_ARRAYS if getattr(buffer, name, None) is not None
+    }
     meta = {"object": "replay_buffer", "pos": int(buffer.pos), "full": bool(buffer.full)}
     return meta, arrays
 
@@ -98,7 +100,9 @@ def load_learner(learner: BaseAlgorithm, folder: str | os.PathLike[str]) -> Base
             with th.no_grad():
                 _attr(learner, name).copy_(value)
     except (RuntimeError, AttributeError, KeyError) as err:  # another network's shapes or names
-        raise ValueError(f"{str(path)!r} does not fit this run's learner: {str(err).splitlines()[0]}") from err
+        raise ValueError(
+            f"{str(path)!r} does not fit this run's learner: {str(err).splitlines()[0]}"
+        ) from err
     for name, value in state["counters"].items():
         setattr(learner, name, int(value))
     learner._last_obs = None  # the episode in progress restarts (SB3's resume starts a new one too)
@@ -108,7 +112,9 @@ def load_learner(learner: BaseAlgorithm, folder: str | os.PathLike[str]) -> Base
         for name, array in arrays.items():
             target = getattr(buffer, name, None)
             if name not in _BUFFER_ARRAYS or target is None or target.shape != array.shape:
-                raise ValueError(f"{str(folder / BUFFER_FILE)!r} does not fit this run's replay buffer ({name})")
+                raise ValueError(
+                    f"{str(folder / BUFFER_FILE)!r} does not fit this run's replay buffer ({name})"
+                )
             target[...] = array
         buffer.pos, buffer.full = int(meta["pos"]), bool(meta["full"])
     return learner

@@ -30,11 +30,18 @@ from sb3_marlsec.evaluation import HEADLINE, evaluate_team
 from sb3_marlsec.hyperparams import COUNT_KEYS, check_positive_ints, load_hyperparams, resume_changes
 from sb3_marlsec.marl.maddpg import MADDPG, MADDPGConfig
 from sb3_marlsec.marl.qmix import QMIX, QMIXConfig, evaluate_win_rate
-from sb3_marlsec.seeds import VALIDATION_SEED
 from sb3_marlsec.progress import ProgressLines
-from sb3_marlsec.runs.folder import remove_partial_writes, append_jsonl, last_jsonl_record, read_best, refuse_leftovers, write_best
-from sb3_marlsec.serialization import atomic_write_bytes, check_destination
+from sb3_marlsec.runs.folder import (
+    append_jsonl,
+    last_jsonl_record,
+    read_best,
+    refuse_leftovers,
+    remove_partial_writes,
+    write_best,
+)
 from sb3_marlsec.runs.stopping import StopRequest
+from sb3_marlsec.seeds import VALIDATION_SEED
+from sb3_marlsec.serialization import atomic_write_bytes, check_destination
 
 TEAM_ALGOS = ("maddpg", "qmix")
 #: Keys of ``hyperparams/<algo>.yml`` that configure the run rather than the algorithm.
@@ -151,9 +158,9 @@ def train_team(
         out.mkdir(parents=True, exist_ok=True)
     if algo == "maddpg" and run["n_timesteps"] <= trainer.config.learning_starts:
         warnings.warn(
-            f"marlsec train-team: {run['n_timesteps']} env steps make no MADDPG update (the first comes after "
-            f"learning_starts={trainer.config.learning_starts}); the team will be its initial networks. Give "
-            "more --timesteps, or --hp learning_starts=...",
+            f"marlsec train-team: {run['n_timesteps']} env steps make no MADDPG update (the first comes "
+            f"after learning_starts={trainer.config.learning_starts}); the team will be its initial "
+            "networks. Give more --timesteps, or --hp learning_starts=...",
             UserWarning,
             stacklevel=2,
         )
@@ -186,14 +193,16 @@ def train_team(
     if log is not None:
         verb = "resuming" if resume else "training"
         print(
-            f"train-team: {verb} {algo} on {env_name} (seed {trainer.seed}) to {run['n_timesteps']} env steps "
-            f"from {trainer.num_timesteps}; run folder {out}",
+            f"train-team: {verb} {algo} on {env_name} (seed {trainer.seed}) to {run['n_timesteps']} env "
+            f"steps from {trainer.num_timesteps}; run folder {out}",
             file=log,
             flush=True,
         )
     lines = None
     if log is not None and not progress_bar:
-        lines = ProgressLines(f"train-team {algo} {env_name}", run["n_timesteps"], unit="env steps", stream=log)
+        lines = ProgressLines(
+            f"train-team {algo} {env_name}", run["n_timesteps"], unit="env steps", stream=log
+        )
     # the last evaluated step (a resumed finished run is not evaluated again); a torn last line is skipped
     last = last_jsonl_record(evaluations, "timesteps")
     last_eval = {"timesteps": None if last is None else int(last["timesteps"])}
