@@ -288,7 +288,7 @@ def test_callable_team_without_env_spaces_is_normalised():
 
 def test_to_env_action_is_the_clipped_affine_map_bit_for_bit():
     """``low + (clip(a, -1, 1) + 1) * (high - low) / 2`` in float64, cast to the agent's dtype: the Python
-    float path gives NumPy's bits, NaN, infinities and signed zeros included."""
+    float path gives NumPy's bits, infinities and signed zeros included; a NaN is refused."""
     env = make_env("simple_spread_v3")
     gm = CompromisedAgentEnv(make_env("simple_spread_v3"), RandomTeam.from_env(env, seed=0), "agent_0")
     space = env.action_space("agent_0")
@@ -306,6 +306,10 @@ def test_to_env_action_is_the_clipped_affine_map_bit_for_bit():
             inputs += [ints, action > 0, np.float64(2.0) * action]
         for given in inputs:
             as64 = np.asarray(given).astype(np.float64)
+            if np.isnan(as64).any():  # refused, not sent to the env (PettingZoo's guard is an assert)
+                with pytest.raises(ValueError, match="holds NaN; not sent to the env"):
+                    gm.to_env_action(given)
+                continue
             expected = (low + (np.clip(as64, -1.0, 1.0) + 1.0) * half).astype(space.dtype)
             got = gm.to_env_action(given)
             assert got.dtype == expected.dtype and got.shape == expected.shape
