@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -722,6 +723,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "report":
             return _report(args)
         return _enjoy(args)  # the last subcommand
+    except BrokenPipeError:  # `marlsec zoo list | head`: the reader left; say nothing more
+        devnull = os.open(os.devnull, os.O_WRONLY)  # Python's own advice: no second error at exit
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(
             "marlsec: interrupted; what was trained is checkpointed (train, train-team: rerun with --resume)",

@@ -36,6 +36,9 @@ REPORT_SEED = 4_000_000_000
 RECON_SEED = 5_000_000_000
 #: First episode that diagnoses a recovered (AIRL) reward.
 REWARD_EVAL_SEED = 6_000_000_000
+#: QMIX's training battles of seed ``s`` start at env seed ``QMIX_TRAIN_SEED_BASE * s`` (its seeds are
+#: therefore below ``VALIDATION_SEED // QMIX_TRAIN_SEED_BASE``: :func:`check_qmix_seed`).
+QMIX_TRAIN_SEED_BASE = 1_000_000
 #: ``marlsec demo``'s evaluation seeds start here plus its training seed, far from its training episodes.
 EVAL_SEED_OFFSET = 1_000_000
 
@@ -55,5 +58,18 @@ def check_training_seed(seed: int) -> int:
         raise ValueError(
             f"seed {seed}: its training episodes (env seeds {first}..) would be the evaluation episodes "
             f"from {hit[0]}; choose another (the seeds 99, 199, ..., 699 are refused)"
+        )
+    return seed
+
+
+def check_qmix_seed(seed: int) -> int:
+    """``seed`` if QMIX's training battles (env seeds ``QMIX_TRAIN_SEED_BASE * seed + episode``) stay below
+    the validation block; else ``ValueError``."""
+    seed = int(seed)
+    limit = VALIDATION_SEED // QMIX_TRAIN_SEED_BASE
+    if not 0 <= seed < limit:
+        raise ValueError(
+            f"QMIX seed {seed}: its training battles (env seeds {QMIX_TRAIN_SEED_BASE * seed}..) would reach "
+            f"the validation battles from {VALIDATION_SEED}; choose a seed in 0..{limit - 1}"
         )
     return seed

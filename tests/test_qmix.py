@@ -179,3 +179,8 @@ def test_q_values_are_those_the_greedy_action_reads():
         assert action == int(np.argmax(np.where(allowed, q[agent], -np.inf)))
     q["ally_0"][:] = 0.0  # a copy: the team's cache is untouched
     assert not np.all(team.q_values(obs)["ally_0"] == 0.0)
+
+
+def test_a_seed_whose_training_battles_reach_the_validation_ones_is_refused():
+    with pytest.raises(ValueError, match=r"QMIX seed 1000: its training battles .* choose a seed in 0..999"):
+        QMIX("smax_3m", seed=1000)

@@ -33,7 +33,7 @@ from torch.nn import functional
 
 from sb3_marlsec.hyperparams import check_value_types
 from sb3_marlsec.nn.rnn import RNNAgent, agent_inputs
-from sb3_marlsec.seeds import VALIDATION_SEED
+from sb3_marlsec.seeds import QMIX_TRAIN_SEED_BASE, VALIDATION_SEED, check_qmix_seed
 from sb3_marlsec.serialization import atomic_write_bytes
 from sb3_marlsec.teams.checkpoints import QMIX_CHECKPOINT_FORMAT
 from sb3_marlsec.teams.qmix import QMIXTeam
@@ -219,7 +219,7 @@ class QMIX:
 
         if env_name != "smax_3m":
             raise ValueError(f"QMIX trains on SMAX; unknown environment {env_name!r}; valid: ['smax_3m']")
-        self.env_name, self.seed = env_name, int(seed)
+        self.env_name, self.seed = env_name, check_qmix_seed(seed)
         self.env_kwargs = dict(env_kwargs or {})
         self.config = QMIXConfig.from_dict(kwargs)
         cfg = self.config
@@ -289,7 +289,7 @@ class QMIX:
             from tqdm import tqdm
 
             bar = tqdm(total=total_timesteps, initial=self.num_timesteps, unit="step")
-        obs, infos = venv.reset(seed=self.seed * 1_000_000 + self.num_episodes)
+        obs, infos = venv.reset(seed=self.seed * QMIX_TRAIN_SEED_BASE + self.num_episodes)
         stage = {
             "obs": np.zeros((b, t_max + 1, n, self.obs_dim), np.float32),
             "state": np.zeros((b, t_max + 1, self.state_dim), np.float32),
