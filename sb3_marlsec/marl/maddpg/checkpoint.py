@@ -16,7 +16,8 @@ import torch as th
 
 from sb3_marlsec.marl.maddpg.config import MADDPGConfig
 from sb3_marlsec.teams.checkpoints import MADDPG_CHECKPOINT_FORMAT as CHECKPOINT_FORMAT
-from sb3_marlsec.teams.checkpoints import maddpg_team, read_checkpoint
+from sb3_marlsec.teams.checkpoints import read_checkpoint
+from sb3_marlsec.teams.checkpoints import team_from_checkpoint as read_team
 from sb3_marlsec.teams.maddpg import MADDPGTeam
 
 #: The hyperparameters that shape a checkpoint's networks (as built): they cannot change on load.
@@ -65,7 +66,7 @@ def team_from_checkpoint(path: str | os.PathLike[str], state: Mapping[str, Any] 
     already loaded from ``path``)."""
     if state is None:
         state = read_checkpoint(path)
-    check_format(path, state)
-    team = maddpg_team(state)
-    team.set_source(path)
+    check_format(path, state)  # a MADDPG checkpoint, not any team checkpoint
+    team = read_team(path, state)
+    assert isinstance(team, MADDPGTeam)
     return team
